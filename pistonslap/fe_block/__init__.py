@@ -1,0 +1,1 @@
+"""pistonslap.fe_block"""
