@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -207,6 +208,25 @@ def to_mapping(obj) -> Any:
     return obj
 
 
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e5`` / ``2.0e-5`` as floats (YAML 1.2 style)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+][0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def yaml_load(text_or_stream):
+    """``yaml.safe_load`` that reads exponent floats without a sign (``1e5``)."""
+    return yaml.load(text_or_stream, Loader=_Loader)
+
+
 def load_yaml(path: str | Path) -> dict:
     """Read a YAML file into a mapping; a missing file or bad YAML is a ConfigError."""
     path = Path(path)
@@ -214,7 +234,7 @@ def load_yaml(path: str | Path) -> dict:
         raise ConfigError("file", str(path), "an existing YAML file")
     try:
         with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
+            data = yaml_load(fh)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -226,35 +246,35 @@ def load_yaml(path: str | Path) -> dict:
     return dict(data)
 
 
-def replace_path(obj, dotted: str, value):
+def replace_path(obj, dotted: str, value, _prefix: str = ""):
     """Return a copy of dataclass ``obj`` with the field at ``dotted`` set to ``value``.
 
     The new value is converted and validated like YAML input, so
-    ``replace_path(engine, "contact.stiffness", "2e10")`` is checked. Used by
-    ``--set NAME=VALUE`` and by fitting loops.
+    ``replace_path(engine, "contact.stiffness", "2e10")`` is checked and an
+    error names the full dotted path. Used by ``--set NAME=VALUE`` and by
+    fitting loops.
     """
     head, _, rest = dotted.partition(".")
     names = {f.name for f in dataclasses.fields(obj)}
     if head not in names:
-        raise ConfigError(dotted, value, "one of the fields " + ", ".join(sorted(names)))
+        raise ConfigError(_prefix + dotted, value, "one of the fields " + ", ".join(sorted(names)))
     current = getattr(obj, head)
     if rest:
         if not dataclasses.is_dataclass(current):
-            raise ConfigError(dotted, value, f"'{head}' has no sub-fields")
-        new = replace_path(current, rest, value)
+            raise ConfigError(_prefix + dotted, value, f"'{_prefix + head}' has no sub-fields")
+        new = replace_path(current, rest, value, _prefix + head + ".")
     else:
         hint = typing.get_type_hints(type(obj))[head]
-        if isinstance(value, str) and hint in (float, int):
+        if isinstance(value, str) and hint is not str:
             try:
-                value = yaml.safe_load(value)
+                value = yaml_load(value)
             except yaml.YAMLError:
                 pass
-        elif isinstance(value, str) and typing.get_origin(hint) in (list, tuple, dict):
-            value = yaml.safe_load(value)
-        new = _convert(hint, value, dotted)
+        new = _convert(hint, value, _prefix + head)
     data = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}
     data[head] = new
     try:
         return type(obj)(**data)
     except ConfigError as e:
-        raise ConfigError(dotted if not rest else e.field, e.value, e.allowed) from None
+        field = e.field if e.field.startswith(_prefix) and _prefix else _prefix + e.field
+        raise ConfigError(field, e.value, e.allowed) from None

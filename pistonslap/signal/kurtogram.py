@@ -1,0 +1,277 @@
+"""Fast kurtogram (Antoni 2007) on a 1/3-binary tree filter bank.
+
+The signal is split recursively into half bands by a pair of quasi-analytic
+FIR filters (decimating by 2 at each split), and each binary node is also
+split into thirds (decimating by 3). The kurtosis of every complex subband
+fills a grid over (level, frequency); its maximum picks the band where the
+signal is most impulsive. The filter bank and the pick follow Antoni's
+published MATLAB ``Fast_kurtogram`` so the grid can be compared with it
+number for number (see ``tests/test_signal_kurtogram.py``).
+
+Reference: J. Antoni, "Fast computation of the kurtogram for the detection
+of transient faults", Mechanical Systems and Signal Processing 21 (2007).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.signal import firwin, lfilter
+
+from ._checks import SignalError, as_signal, check_fs, check_int
+
+__all__ = ["KurtogramResult", "fast_kurtogram", "kurtogram_levels", "band_envelope"]
+
+
+@lru_cache(maxsize=None)
+def _filters():
+    """The analysis filters (h, g) for the binary split and (h1, h2, h3) for thirds.
+
+    ``h`` is a 17-tap Hamming low-pass with cutoff 0.2 fs (MATLAB ``fir1(16, .4)``)
+    shifted to +fs/8, so it passes the lower half of the positive band; ``g``
+    is its quadrature mirror (upper half). ``h1..h3`` are a 25-tap low-pass
+    (``fir1(24, .8/3)``) shifted to the centres of the three thirds.
+    """
+    n16 = np.arange(17)
+    # firwin(numtaps, cutoff relative to Nyquist) with the default Hamming
+    # window and DC scaling is MATLAB's fir1.
+    h = firwin(17, 0.4) * np.exp(2j * np.pi * n16 * 0.125)
+    n = np.arange(2, 18)
+    g = h[np.mod(1 - n, 16)] * (-1.0) ** (1 - n)
+    n24 = np.arange(25)
+    h1 = firwin(25, 0.8 / 3) * np.exp(2j * np.pi * n24 * 0.25 / 3)
+    h2 = h1 * np.exp(2j * np.pi * n24 / 6)
+    h3 = h1 * np.exp(2j * np.pi * n24 / 3)
+    return h, g, (h1, h2, h3)
+
+
+def _kurt(x: np.ndarray) -> float:
+    """Normalised fourth moment minus 3 (real) or 2 (complex); 0 for a null band."""
+    if x.size == 0 or not np.any(x):
+        return 0.0
+    x = x - x.mean()
+    e = np.mean(np.abs(x) ** 2)
+    if e < np.finfo(float).eps:
+        return 0.0
+    k = np.mean(np.abs(x) ** 4) / e ** 2
+    return float(k - (2.0 if np.iscomplexobj(x) else 3.0))
+
+
+def _split2(x: np.ndarray):
+    """Binary split: (low, high) halves, each decimated by 2, natural order."""
+    h, g, _ = _filters()
+    n = x.size
+    a = lfilter(h, 1.0, x)[1::2]
+    d = lfilter(g, 1.0, x)[1::2]
+    # (-1)^k with k from 1 (MATLAB indexing): shifts the mirrored upper half
+    # back to positive frequencies so deeper splits stay in natural order.
+    d = d * np.where(np.arange(1, d.size + 1) % 2 == 1, -1.0, 1.0)
+    return a[: n // 2], d[: n // 2]
+
+
+def _split3(x: np.ndarray):
+    """Split into thirds, each decimated by 3 (leaves of the tree)."""
+    _, _, hs = _filters()
+    return [lfilter(hk, 1.0, x)[2::3] for hk in hs]
+
+
+def kurtogram_levels(nlevel: int) -> np.ndarray:
+    """Row levels of the grid: 0, 1, log2(3), 2, 1+log2(3), ..., nlevel (2*nlevel values)."""
+    lev = [0.0]
+    for k in range(1, nlevel + 1):
+        lev.append(float(k))
+        lev.append(k + np.log2(3) - 1)
+    return np.array(lev[: 2 * nlevel])
+
+
+@dataclass(frozen=True)
+class KurtogramResult:
+    """Output of :func:`fast_kurtogram`.
+
+    Attributes
+    ----------
+    grid : ndarray, shape (2*nlevel, 3*2**nlevel)
+        Kurtosis of each subband (negative values clipped to 0); each node's
+        value repeated over the columns it covers, columns in increasing
+        frequency.
+    levels : ndarray, shape (2*nlevel,)
+        Decomposition level of each row (0, 1, 1.585, 2, ...).
+    freq_hz : ndarray, shape (3*2**nlevel,)
+        Centre frequency of each column (Hz).
+    kmax : float
+        Largest kurtosis in the grid.
+    level : float
+        Level of the picked band (row ``row``).
+    row, col : int
+        Grid cell of the pick (first maximum in column-major order, like MATLAB).
+    fc_hz, bandwidth_hz : float
+        Centre frequency and bandwidth of the picked band (Hz).
+    band_hz : tuple(float, float)
+        ``(fc - bw/2, fc + bw/2)`` in Hz.
+    fs : float
+        Sampling frequency (Hz).
+    nlevel : int
+        Number of decomposition levels.
+    envelope : ndarray (complex) or None
+        Complex envelope of the picked band, at the band's own (decimated)
+        rate ``fs / decimation``.
+    decimation : int
+        Decimation factor of ``envelope`` relative to ``fs``.
+    """
+
+    grid: np.ndarray
+    levels: np.ndarray
+    freq_hz: np.ndarray
+    kmax: float
+    level: float
+    row: int
+    col: int
+    fc_hz: float
+    bandwidth_hz: float
+    band_hz: tuple
+    fs: float
+    nlevel: int
+    envelope: np.ndarray | None
+    decimation: int
+
+
+def _grid(x: np.ndarray, nlevel: int) -> np.ndarray:
+    """Fill the (2*nlevel, 3*2**nlevel) kurtosis grid, breadth first."""
+    h, g, _ = _filters()
+    ncol = 3 * 2 ** nlevel
+    grid = np.zeros((2 * nlevel, ncol))
+    grid[0, :] = _kurt(x)
+    nodes = [x]
+    drop_h, drop_g = h.size - 1, g.size - 1
+    for lev in range(nlevel):
+        # thirds of each binary node of this level: row 2*lev (levels 1.585, ...)
+        if lev > 0 or nlevel >= 1:
+            if lev >= 1:
+                row3 = 2 * lev
+                width = ncol // (3 * 2 ** lev)
+                for i, node in enumerate(nodes):
+                    for k, sub in enumerate(_split3(node)):
+                        c0 = (3 * i + k) * width
+                        grid[row3, c0:c0 + width] = _kurt(sub[drop_h:])
+        children = []
+        for node in nodes:
+            a, d = _split2(node)
+            children.extend([(a, drop_h), (d, drop_g)])
+        row2 = 2 * lev + 1 if lev + 1 < nlevel else 2 * nlevel - 1
+        width = ncol // (2 ** (lev + 1))
+        for i, (c, drop) in enumerate(children):
+            grid[row2, i * width:(i + 1) * width] = _kurt(c[drop:])
+        nodes = [c for c, _ in children]
+    # row 2 holds the thirds of level 0 (the full signal)
+    if nlevel >= 1:
+        width = ncol // 3
+        for k, sub in enumerate(_split3(x)):
+            grid[2 if nlevel > 1 else 1, k * width:(k + 1) * width] = _kurt(sub[drop_h:]) \
+                if nlevel > 1 else grid[1, k * width]
+    return np.maximum(grid, 0.0)
+
+
+def _row_of(level_index: int) -> int:
+    return level_index
+
+
+def band_envelope(x, fs: float, level: float, fc_hz: float):
+    """Complex envelope of one band of the 1/3-binary tree.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Real signal.
+    fs : float
+        Sampling frequency (Hz).
+    level : float
+        Tree level: an integer (binary node) or ``k + log2(3) - 1`` (thirds).
+    fc_hz : float
+        Centre frequency of the band (Hz), e.g. ``KurtogramResult.fc_hz``.
+
+    Returns
+    -------
+    env : ndarray (complex), shape (~n / decimation,)
+        Subband signal; ``abs(env)**2`` is its squared envelope.
+    decimation : int
+        Sampling rate of ``env`` is ``fs / decimation``.
+    """
+    x = as_signal(x, "x", min_len=8)
+    fs = check_fs(fs)
+    x = x - x.mean()
+    third = abs(level - round(level)) > 1e-6
+    lev2 = int(np.floor(level - (np.log2(3) - 1))) if third else int(round(level))
+    if lev2 < 0:
+        raise SignalError(f"level {level!r} is not a level of the 1/3-binary tree")
+    bw_norm = 2.0 ** (-(level + 1))
+    f_norm = fc_hz / fs
+    if not (0 <= f_norm <= 0.5):
+        raise SignalError(f"fc_hz={fc_hz!r} is outside 0..fs/2={fs / 2:g} Hz")
+    nbands = int(round(0.5 / bw_norm))
+    idx = min(int(np.floor(f_norm / bw_norm)), nbands - 1)
+    if third:
+        ibin, k = divmod(idx, 3)
+    else:
+        ibin, k = idx, None
+    node = x
+    dec = 1
+    for bit in range(lev2 - 1, -1, -1):
+        a, d = _split2(node)
+        node = d if (ibin >> bit) & 1 else a
+        dec *= 2
+    if level == 0:
+        return node.astype(complex), 1
+    if third:
+        node = _split3(node)[k]
+        dec *= 3
+    return node, dec
+
+
+def fast_kurtogram(x, fs: float, nlevel: int = 7, *, envelope: bool = True) -> KurtogramResult:
+    """Fast kurtogram of a real signal (Antoni 2007).
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Real signal, finite. Its mean is removed.
+    fs : float
+        Sampling frequency (Hz).
+    nlevel : int
+        Number of decomposition levels; needs ``n >= 2**(nlevel + 7)``
+        (the check of Antoni's code: level <= log2(n) - 7).
+    envelope : bool
+        Also compute the complex envelope of the picked band.
+
+    Returns
+    -------
+    KurtogramResult
+        Grid, levels, pick (kmax, level, fc_hz, bandwidth_hz) and envelope.
+
+    Notes
+    -----
+    Cost is linear in ``n`` (each level filters ``n`` samples in total).
+    """
+    x = as_signal(x, "x", min_len=16)
+    fs = check_fs(fs)
+    nlevel = check_int("nlevel", nlevel, 1, 30)
+    nmax = int(np.floor(np.log2(x.size))) - 7
+    if nlevel > nmax:
+        raise SignalError(f"nlevel={nlevel} is too deep for {x.size} samples; "
+                          f"at most {max(nmax, 0)} (needs n >= 2**(nlevel+7))")
+    x = x - x.mean()
+    grid = _grid(x, nlevel)
+    levels = kurtogram_levels(nlevel)
+    ncol = grid.shape[1]
+    freq = fs * (np.arange(ncol) / (3 * 2 ** (nlevel + 1)) + 1.0 / (3 * 2 ** (2 + nlevel)))
+    # first maximum in column-major order, as MATLAB's max(K(:)) + ind2sub
+    flat = int(np.argmax(grid.T.ravel()))
+    col, row = divmod(flat, grid.shape[0])
+    lev = float(levels[row])
+    fc = fs * (col / (3 * 2 ** (nlevel + 1)) + 2.0 ** (-2 - lev))
+    bw = fs * 2.0 ** (-(lev + 1))
+    env, dec = (band_envelope(x, fs, lev, fc) if envelope else (None, 1))
+    return KurtogramResult(grid=grid, levels=levels, freq_hz=freq, kmax=float(grid[row, col]),
+                           level=lev, row=row, col=col, fc_hz=float(fc), bandwidth_hz=float(bw),
+                           band_hz=(float(fc - bw / 2), float(fc + bw / 2)), fs=fs, nlevel=nlevel,
+                           envelope=env, decimation=dec)
