@@ -137,43 +137,35 @@ class KurtogramResult:
 
 
 def _grid(x: np.ndarray, nlevel: int) -> np.ndarray:
-    """Fill the (2*nlevel, 3*2**nlevel) kurtosis grid, breadth first."""
+    """Fill the (2*nlevel, 3*2**nlevel) kurtosis grid, level by level.
+
+    Row of binary level L (L >= 1) is 2L - 1; the thirds of binary level L
+    (level L + log2 3) are row 2L + 2, for L = 0 .. nlevel - 2.
+    """
     h, g, _ = _filters()
     ncol = 3 * 2 ** nlevel
     grid = np.zeros((2 * nlevel, ncol))
     grid[0, :] = _kurt(x)
-    nodes = [x]
+    # MATLAB drops length(h)-1 samples of the low branch and the thirds and
+    # length(g)-1 of the high branch (filter start-up transients).
     drop_h, drop_g = h.size - 1, g.size - 1
+    nodes = [x]
     for lev in range(nlevel):
-        # thirds of each binary node of this level: row 2*lev (levels 1.585, ...)
-        if lev > 0 or nlevel >= 1:
-            if lev >= 1:
-                row3 = 2 * lev
-                width = ncol // (3 * 2 ** lev)
-                for i, node in enumerate(nodes):
-                    for k, sub in enumerate(_split3(node)):
-                        c0 = (3 * i + k) * width
-                        grid[row3, c0:c0 + width] = _kurt(sub[drop_h:])
+        if lev <= nlevel - 2:
+            width = ncol // (3 * 2 ** lev)
+            for i, node in enumerate(nodes):
+                for k, sub in enumerate(_split3(node)):
+                    c0 = (3 * i + k) * width
+                    grid[2 * lev + 2, c0:c0 + width] = _kurt(sub[drop_h:])
         children = []
-        for node in nodes:
+        width = ncol // 2 ** (lev + 1)
+        for i, node in enumerate(nodes):
             a, d = _split2(node)
-            children.extend([(a, drop_h), (d, drop_g)])
-        row2 = 2 * lev + 1 if lev + 1 < nlevel else 2 * nlevel - 1
-        width = ncol // (2 ** (lev + 1))
-        for i, (c, drop) in enumerate(children):
-            grid[row2, i * width:(i + 1) * width] = _kurt(c[drop:])
-        nodes = [c for c, _ in children]
-    # row 2 holds the thirds of level 0 (the full signal)
-    if nlevel >= 1:
-        width = ncol // 3
-        for k, sub in enumerate(_split3(x)):
-            grid[2 if nlevel > 1 else 1, k * width:(k + 1) * width] = _kurt(sub[drop_h:]) \
-                if nlevel > 1 else grid[1, k * width]
+            grid[2 * lev + 1, (2 * i) * width:(2 * i + 1) * width] = _kurt(a[drop_h:])
+            grid[2 * lev + 1, (2 * i + 1) * width:(2 * i + 2) * width] = _kurt(d[drop_g:])
+            children += [a, d]
+        nodes = children
     return np.maximum(grid, 0.0)
-
-
-def _row_of(level_index: int) -> int:
-    return level_index
 
 
 def band_envelope(x, fs: float, level: float, fc_hz: float):

@@ -1,0 +1,255 @@
+"""Stage 3: severity MLPs, one per speed (the seed's new MLP2).
+
+Severity scale (the seed's): 0.5 for 3x the normal clearance, 1.0 for 6x.
+Because the output layer is linear, the scale extends past 1: 8x should read
+about 1.33. Both training points lie on ``severity = clearance_ratio / 6``, so
+that line is the mapping used both ways here (:func:`clearance_ratio_from_severity`,
+:func:`severity_from_clearance_ratio`). It is a modelling choice, not a fit:
+it says the network is expected to grow linearly with clearance through the
+origin; a normal engine (ratio 1) sits at 1/6 on this scale.
+"""
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.metrics import r2_score
+from sklearn.neural_network import MLPRegressor
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ._layers import hidden_tuple, minmax_apply, minmax_fit, mlp_forward
+
+#: Clearance ratio (clearance / normal clearance) per unit of severity.
+SEVERITY_TO_CLEARANCE = 6.0
+
+
+def clearance_ratio_from_severity(severity):
+    """Clearance over normal clearance from the seed's severity (``6 * severity``).
+
+    Parameters
+    ----------
+    severity : float or array-like
+        0.5 = 3x, 1.0 = 6x.
+
+    Returns
+    -------
+    float or ndarray
+    """
+    r = SEVERITY_TO_CLEARANCE * np.asarray(severity, dtype=float)
+    return float(r) if r.ndim == 0 else r
+
+
+def severity_from_clearance_ratio(clearance_ratio):
+    """The seed's severity from clearance over normal (``ratio / 6``): 3x -> 0.5, 6x -> 1.0."""
+    s = np.asarray(clearance_ratio, dtype=float) / SEVERITY_TO_CLEARANCE
+    return float(s) if s.ndim == 0 else s
+
+
+def _per_row(name, value, n, *, positive=False):
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    a = a.ravel()
+    if a.size != n:
+        raise ValueError(f"{name}: got {a.size} values; allowed: a scalar or one per row ({n})")
+    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0)):
+        raise ValueError(f"{name}: got {a.tolist()[:5]}...; allowed: finite values"
+                         + (" > 0" if positive else ""))
+    return a
+
+
+class SeverityMLP(RegressorMixin, BaseEstimator):
+    """One log-sigmoid/linear MLP per speed (optionally per speed and cylinder).
+
+    Inputs of each row are divided by its load in N m (the seed found the
+    amplitude growth roughly linear in load), then scaled to [-1, 1] with the
+    minimum and maximum of that speed group's training rows. The output layer
+    is linear (MATLAB ``purelin``; scikit-learn ``MLPRegressor`` with
+    ``activation="logistic"``), so outputs extrapolate beyond the trained
+    severities.
+
+    At prediction, each row uses the model of the **nearest trained speed**
+    (absolute rpm difference; see :meth:`model_speed_rpm`). A recording at a
+    speed far from every trained speed is still rated, by the nearest model;
+    callers that care should compare ``model_speed_rpm`` with the speed.
+
+    Parameters
+    ----------
+    hidden_layer_sizes : int or tuple of int, default=5
+    alpha : float, default=1e-3
+        L2 weight penalty; it keeps the hidden units out of saturation, which
+        is what lets a network trained on two severities extrapolate.
+    max_iter : int, default=3000
+    tol : float, default=1e-7
+    random_state : int, default=0
+    speeds_rpm : sequence of float or None, default=None
+        Nominal speeds to group training rows by (each row goes to the
+        nearest). None: the distinct training speeds rounded to 1 rpm.
+    by_cylinder : bool, default=False
+        Train one model per (speed, cylinder); the cylinder (from the
+        localisation stage) then picks the model. The seed used per speed
+        only; with an accelerometer near cylinder 1 the amplitudes of a slap
+        in a far cylinder are smaller, so per-cylinder models avoid reading
+        distance as severity.
+
+    Attributes
+    ----------
+    groups_ : list of tuple (speed_rpm, cylinder)
+        One per trained model; cylinder is 0 when ``by_cylinder`` is False.
+    trained_speeds_rpm_ : ndarray
+    models_ : list of dict
+        Per group: ``center``, ``half_range``, ``coefs``, ``intercepts``.
+    n_features_in_ : int
+    """
+
+    def __init__(self, hidden_layer_sizes=5, alpha=1e-3, max_iter=3000, tol=1e-7,
+                 random_state=0, speeds_rpm=None, by_cylinder=False):
+        self.hidden_layer_sizes = hidden_layer_sizes
+        self.alpha = alpha
+        self.max_iter = max_iter
+        self.tol = tol
+        self.random_state = random_state
+        self.speeds_rpm = speeds_rpm
+        self.by_cylinder = by_cylinder
+
+    def _nearest(self, speeds, speed_rpm):
+        return speeds[np.argmin(np.abs(speed_rpm[:, None] - speeds[None, :]), axis=1)]
+
+    def fit(self, X, y, *, speed_rpm, load_Nm, cylinder=None):
+        """Fit one network per speed group.
+
+        Parameters
+        ----------
+        X : array-like, shape (n_samples, n_features)
+            Selected amplitude features of slap cases (not yet divided by load).
+        y : array-like, shape (n_samples,)
+            Severity targets (0.5 for 3x, 1.0 for 6x).
+        speed_rpm, load_Nm : float or array-like, shape (n_samples,)
+        cylinder : array-like of int, shape (n_samples,), optional
+            Required when ``by_cylinder``.
+
+        Returns
+        -------
+        self
+        """
+        X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        n = X.shape[0]
+        speed = _per_row("speed_rpm", speed_rpm, n, positive=True)
+        load = _per_row("load_Nm", load_Nm, n, positive=True)
+        if self.speeds_rpm is None:
+            nominal = np.unique(np.round(speed))
+        else:
+            nominal = np.unique(np.asarray(self.speeds_rpm, dtype=float))
+        row_speed = self._nearest(nominal, speed)
+        if self.by_cylinder:
+            if cylinder is None:
+                raise ValueError("cylinder: required when by_cylinder=True")
+            cyl = _per_row("cylinder", cylinder, n).astype(int)
+        else:
+            cyl = np.zeros(n, dtype=int)
+        Xl = X / load[:, None]
+        sizes = hidden_tuple(self.hidden_layer_sizes)
+        self.groups_, self.models_ = [], []
+        for s in nominal:
+            for c in np.unique(cyl[row_speed == s]):
+                rows = (row_speed == s) & (cyl == c)
+                if np.unique(y[rows]).size < 2:
+                    raise ValueError(f"severity group speed {s:g} rpm, cylinder {c}: needs at "
+                                     "least two different severities to train on")
+                center, half = minmax_fit(Xl[rows])
+                net = MLPRegressor(hidden_layer_sizes=sizes, activation="logistic",
+                                   solver="lbfgs", alpha=self.alpha, max_iter=self.max_iter,
+                                   tol=self.tol, random_state=self.random_state)
+                net.fit(minmax_apply(Xl[rows], center, half), y[rows])
+                self.groups_.append((float(s), int(c)))
+                self.models_.append({"center": center, "half_range": half,
+                                     "coefs": [np.array(W) for W in net.coefs_],
+                                     "intercepts": [np.array(b) for b in net.intercepts_]})
+        self.trained_speeds_rpm_ = np.unique([g[0] for g in self.groups_])
+        return self
+
+    def model_speed_rpm(self, speed_rpm):
+        """The trained speed whose model rates a recording at ``speed_rpm``.
+
+        Parameters
+        ----------
+        speed_rpm : float or array-like, shape (n,)
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
+        check_is_fitted(self, "models_")
+        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float))
+        return self._nearest(self.trained_speeds_rpm_, s)
+
+    def predict(self, X, *, speed_rpm, load_Nm, cylinder=None):
+        """Severity on the seed's scale.
+
+        Parameters
+        ----------
+        X : array-like, shape (n_samples, n_features)
+        speed_rpm, load_Nm : float or array-like, shape (n_samples,)
+        cylinder : array-like of int, shape (n_samples,), optional
+            Required when ``by_cylinder``; must be a trained cylinder.
+
+        Returns
+        -------
+        ndarray, shape (n_samples,)
+        """
+        check_is_fitted(self, "models_")
+        X = validate_data(self, X, dtype=np.float64, reset=False)
+        n = X.shape[0]
+        speed = _per_row("speed_rpm", speed_rpm, n, positive=True)
+        load = _per_row("load_Nm", load_Nm, n, positive=True)
+        model_speed = self._nearest(self.trained_speeds_rpm_, speed) if n else speed
+        if self.by_cylinder:
+            if cylinder is None:
+                raise ValueError("cylinder: required when by_cylinder=True")
+            cyl = _per_row("cylinder", cylinder, n).astype(int)
+        else:
+            cyl = np.zeros(n, dtype=int)
+        Xl = X / load[:, None]
+        out = np.full(n, np.nan)
+        index = {g: i for i, g in enumerate(self.groups_)}
+        for key in set(zip(model_speed.tolist(), cyl.tolist())):
+            if key not in index:
+                raise ValueError(f"cylinder: got {key[1]}; allowed: one of the trained cylinders "
+                                 f"{sorted({g[1] for g in self.groups_})}")
+            m = self.models_[index[key]]
+            rows = (model_speed == key[0]) & (cyl == key[1])
+            Z = minmax_apply(Xl[rows], m["center"], m["half_range"])
+            out[rows] = mlp_forward(Z, m["coefs"], m["intercepts"], output="identity")[:, 0]
+        return out
+
+    def score(self, X, y, *, speed_rpm, load_Nm, cylinder=None, sample_weight=None):
+        """R^2 of :meth:`predict` (for Eq. (6) use :func:`pistonslap.classifiers.fitness`)."""
+        return r2_score(y, self.predict(X, speed_rpm=speed_rpm, load_Nm=load_Nm,
+                                        cylinder=cylinder), sample_weight=sample_weight)
+
+    def _export_state(self):
+        check_is_fitted(self, "models_")
+        meta = {"n_features_in": int(self.n_features_in_),
+                "groups": [[s, c] for s, c in self.groups_],
+                "n_layers": [len(m["coefs"]) for m in self.models_]}
+        arrays = {}
+        for g, m in enumerate(self.models_):
+            arrays[f"g{g}.center"] = m["center"]
+            arrays[f"g{g}.half_range"] = m["half_range"]
+            for i, (W, b) in enumerate(zip(m["coefs"], m["intercepts"])):
+                arrays[f"g{g}.coef{i}"] = W
+                arrays[f"g{g}.intercept{i}"] = b
+        return meta, arrays
+
+    def _import_state(self, meta, arrays):
+        self.n_features_in_ = int(meta["n_features_in"])
+        self.groups_ = [(float(s), int(c)) for s, c in meta["groups"]]
+        self.models_ = []
+        for g, nl in enumerate(meta["n_layers"]):
+            self.models_.append({
+                "center": np.asarray(arrays[f"g{g}.center"], dtype=float),
+                "half_range": np.asarray(arrays[f"g{g}.half_range"], dtype=float),
+                "coefs": [np.asarray(arrays[f"g{g}.coef{i}"], dtype=float) for i in range(nl)],
+                "intercepts": [np.asarray(arrays[f"g{g}.intercept{i}"], dtype=float)
+                               for i in range(nl)]})
+        self.trained_speeds_rpm_ = np.unique([g[0] for g in self.groups_])
+        return self

@@ -1,0 +1,282 @@
+"""Tacho pulses, speed, and the choice of the firing-stroke pulse.
+
+A once-per-revolution tacho at cylinder-1 TDC fires twice per 720-deg
+cycle: at the firing TDC and at the gas-exchange TDC. Which of the two
+alternating pulse sets starts the cycle (crank 0 deg = firing TDC of
+cylinder 1) cannot be told from the tacho alone; :func:`firing_pulses`
+decides it from cylinder-1 pressure, a once-per-cycle cam pulse, or, with
+neither, from the vibration, and says how sure the choice is.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import ConfigError
+from ._checks import SignalError, as_signal, check_fs
+
+__all__ = ["tacho_pulses", "check_pulses", "speed_from_pulses", "FiringPulses", "firing_pulses"]
+
+
+def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: float = 0.1) -> np.ndarray:
+    """Rising-edge times of a pulse train, with sub-sample (linear) timing.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        Tacho voltage (any unit).
+    fs : float
+        Sampling frequency (Hz).
+    threshold : float, optional
+        Trigger level. Default: midway between the 1st and 99th percentiles.
+    hysteresis : float
+        Schmitt-trigger half width as a fraction of the signal's range: a new
+        pulse is armed only after the signal fell below
+        ``threshold - hysteresis*range``, so noise on an edge gives one pulse.
+
+    Returns
+    -------
+    times_s : ndarray, shape (n_pulses,)
+        Time (s, from the first sample) where each rising edge crosses
+        ``threshold``, linearly interpolated between samples.
+
+    Raises
+    ------
+    SignalError
+        If the signal is flat, has NaN, or has no rising edge.
+    """
+    x = as_signal(x, "tacho", min_len=3)
+    fs = check_fs(fs)
+    lo, hi = np.percentile(x, [1, 99])
+    span = hi - lo
+    if span <= 0:
+        span = float(x.max() - x.min())
+    if span <= 0:
+        raise SignalError("tacho: the signal is flat; no tacho pulses found")
+    thr = 0.5 * (lo + hi) if threshold is None else float(threshold)
+    if not np.isfinite(thr):
+        raise ConfigError("threshold", threshold, "a finite trigger level")
+    band = hysteresis * span
+    # Schmitt trigger: state +1 above thr+band, -1 below thr-band, held between.
+    state = np.zeros(x.size, dtype=np.int8)
+    state[x >= thr + band] = 1
+    state[x <= thr - band] = -1
+    known = np.flatnonzero(state)
+    if known.size == 0:
+        raise SignalError("tacho: no tacho pulses found (signal never leaves the trigger band)")
+    held = state[known]
+    rises = known[1:][(held[1:] == 1) & (held[:-1] == -1)]  # armed low, now high
+    if rises.size == 0:
+        raise SignalError(f"tacho: no tacho pulses found (no rising edge through {thr:g})")
+    # exact crossing: last sample pair before each rise that straddles thr
+    up = np.flatnonzero((x[:-1] < thr) & (x[1:] >= thr)) + 1
+    j = up[np.searchsorted(up, rises, side="right") - 1]
+    frac = (thr - x[j - 1]) / (x[j] - x[j - 1])
+    return (j - 1 + frac) / fs
+
+
+def check_pulses(times_s, *, max_jump: float = 0.5, name: str = "tacho") -> np.ndarray:
+    """Validate pulse times: increasing, and no interval jumping by more than ``max_jump``.
+
+    A missing or spurious pulse doubles or halves one interval; an engine
+    cannot change speed that much in one revolution, so such a jump is an
+    error, not a speed change.
+
+    Returns the times as a float array.
+    """
+    t = np.asarray(times_s, dtype=float).ravel()
+    if t.size == 0:
+        raise SignalError(f"{name}: no tacho pulses")
+    if not np.all(np.isfinite(t)):
+        raise SignalError(f"{name}: pulse times contain NaN")
+    if t.size >= 2:
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            raise SignalError(f"{name}: pulse times are not strictly increasing")
+        if dt.size >= 2:
+            ratio = dt[1:] / dt[:-1]
+            bad = np.flatnonzero((ratio > 1 + max_jump) | (ratio < 1 / (1 + max_jump)))
+            if bad.size:
+                i = int(bad[0]) + 1
+                raise SignalError(
+                    f"{name}: pulse interval jumps from {dt[i - 1] * 1e3:.3f} ms to {dt[i] * 1e3:.3f} ms "
+                    f"at t={t[i]:.4f} s (missing or spurious pulse)")
+    return t
+
+
+def speed_from_pulses(times_s, pulses_per_rev: int = 1):
+    """Instantaneous and mean speed from pulse times.
+
+    Returns
+    -------
+    t_mid_s : ndarray, shape (n_pulses-1,)
+        Mid-times of the intervals (s).
+    rpm : ndarray, shape (n_pulses-1,)
+        Speed over each interval (rev/min).
+    mean_rpm : float
+        Revolutions counted over the whole pulse span divided by its duration.
+    """
+    t = check_pulses(times_s)
+    if t.size < 2:
+        raise SignalError("tacho: need at least two pulses for a speed")
+    dt = np.diff(t)
+    rpm = 60.0 / (dt * pulses_per_rev)
+    mean = 60.0 * (t.size - 1) / pulses_per_rev / (t[-1] - t[0])
+    return 0.5 * (t[1:] + t[:-1]), rpm, float(mean)
+
+
+@dataclass(frozen=True)
+class FiringPulses:
+    """Which tacho pulses are cylinder-1 firing TDC.
+
+    Attributes
+    ----------
+    times_s : ndarray
+        Firing-stroke pulse times (s): one per 720-deg cycle, each at crank 0.
+    all_pulses_s : ndarray
+        All once-per-revolution pulses from ``times_s[0]`` on (cycle starts
+        and the exchange-TDC pulses in between, alternating).
+    parity : int
+        0 or 1: index of the first firing pulse in the original pulse list.
+    method : str
+        ``"pressure"``, ``"cam"``, ``"vibration"`` or ``"assumed"``.
+    ratio : float
+        Evidence strength: chosen parity's statistic over the other's
+        (inf when a cam pulse decided unanimously; 1 means no evidence).
+    ambiguity : str
+        Plain statement of what the choice rests on and what happens if wrong.
+    """
+
+    times_s: np.ndarray
+    all_pulses_s: np.ndarray
+    parity: int
+    method: str
+    ratio: float
+    ambiguity: str
+    details: dict = field(default_factory=dict)
+
+
+def _window_mean(y: np.ndarray, fs: float, pulses: np.ndarray, dt_rev: np.ndarray,
+                 window_rev: tuple[float, float]) -> np.ndarray:
+    """Mean of ``y`` over a window of each pulse, in fractions of a revolution."""
+    out = np.full(pulses.size, np.nan)
+    for i, (t0, d) in enumerate(zip(pulses, dt_rev)):
+        a = int(np.floor((t0 + window_rev[0] * d) * fs))
+        b = int(np.ceil((t0 + window_rev[1] * d) * fs))
+        a, b = max(a, 0), min(b, y.size)
+        if b > a:
+            out[i] = y[a:b].mean()
+    return out
+
+
+def _parity_stats(y, fs, pulses, window_rev):
+    dt = np.diff(pulses)
+    dt = np.append(dt, dt[-1]) if dt.size else np.array([0.0])
+    m = _window_mean(y, fs, pulses, dt, window_rev)
+    s0 = np.nanmean(m[0::2]) if np.any(np.isfinite(m[0::2])) else np.nan
+    s1 = np.nanmean(m[1::2]) if np.any(np.isfinite(m[1::2])) else np.nan
+    return s0, s1
+
+
+def firing_pulses(pulse_times_s, fs: float, *, pressure=None, cam=None, vibration=None,
+                  cam_threshold: float | None = None, cam_offset_deg: float = 0.0,
+                  band_hz=(400.0, 3200.0), vibration_window_deg=(0.0, 60.0),
+                  min_ratio: float = 1.2) -> FiringPulses:
+    """Choose the firing-stroke pulses out of a once-per-revolution tacho.
+
+    The first evidence given is used, in this order: ``pressure`` (cylinder-1
+    pressure; the firing TDC is where it is high, as in the seed), ``cam``
+    (a once-per-cycle pulse channel), ``vibration`` (block acceleration; the
+    revolution whose first 60 deg carry more band-pass envelope energy is
+    taken as cylinder-1 firing, which assumes the sensor is nearer cylinder 1
+    than its 360-deg twin, as in the seed's set-up). With none, the first
+    pulse is assumed to be firing and the result says so.
+
+    Parameters
+    ----------
+    pulse_times_s : array_like, shape (n_pulses,)
+        Once-per-revolution pulse times at cylinder-1 TDC (s).
+    fs : float
+        Sampling frequency (Hz) of ``pressure``, ``cam`` and ``vibration``.
+    pressure, cam, vibration : array_like, shape (n,), optional
+        Sampled from t = 0 at ``fs``.
+    cam_threshold : float, optional
+        Trigger level of the cam channel (default: midway).
+    cam_offset_deg : float
+        Crank angle (deg) at which the cam pulse occurs relative to
+        cylinder-1 firing TDC (0 = at firing TDC).
+    band_hz : (float, float)
+        Band for the vibration evidence (Hz).
+    vibration_window_deg : (float, float)
+        Crank window after each pulse compared between the two parities.
+    min_ratio : float
+        Below this evidence ratio the choice is reported as ambiguous.
+
+    Returns
+    -------
+    FiringPulses
+    """
+    fs = check_fs(fs)
+    t = check_pulses(pulse_times_s)
+    if t.size < 3:
+        raise SignalError(f"tacho: {t.size} pulses; need at least 3 (one full 720-deg cycle)")
+    details: dict = {}
+    if pressure is not None:
+        p = as_signal(pressure, "pressure_1", min_len=3)
+        # pressure around TDC: +-30 deg of crank = +-1/12 revolution
+        s0, s1 = _parity_stats(p, fs, t, (-1 / 12, 1 / 12))
+        base = np.percentile(p, 5)
+        a0, a1 = s0 - base, s1 - base
+        parity = 0 if a0 >= a1 else 1
+        hi, lo = max(a0, a1), min(a0, a1)
+        ratio = float(hi / lo) if lo > 0 else float("inf")
+        details = {"pressure_near_even_Pa": float(s0), "pressure_near_odd_Pa": float(s1)}
+        method = "pressure"
+        if ratio >= min_ratio:
+            amb = (f"firing TDC chosen from cylinder-1 pressure (near-TDC pressure above its floor "
+                   f"{ratio:.3g}x higher than at the other TDC); unambiguous")
+        else:
+            amb = (f"AMBIGUOUS: cylinder-1 pressure is nearly equal at both TDCs (ratio {ratio:.3g}); "
+                   "a motored or misfiring cylinder 1 cannot mark the firing stroke")
+    elif cam is not None:
+        c = as_signal(cam, "cam", min_len=3)
+        ct = tacho_pulses(c, fs, cam_threshold) - cam_offset_deg / 720.0 * 2 * np.median(np.diff(t))
+        idx = np.clip(np.searchsorted(t, ct), 1, t.size - 1)
+        nearest = np.where(np.abs(t[idx] - ct) < np.abs(t[idx - 1] - ct), idx, idx - 1)
+        votes = np.bincount(nearest % 2, minlength=2)
+        parity = int(np.argmax(votes))
+        ratio = float(votes[parity] / votes[1 - parity]) if votes[1 - parity] else float("inf")
+        details = {"cam_pulses": int(ct.size), "votes_even_odd": votes.tolist()}
+        method = "cam"
+        if votes[1 - parity] == 0:
+            amb = f"firing TDC chosen from {ct.size} cam pulses, all agreeing; unambiguous"
+        else:
+            amb = (f"AMBIGUOUS: cam pulses disagree ({votes.tolist()} even/odd votes); "
+                   "check the cam channel and cam_offset_deg")
+    elif vibration is not None:
+        from .envelope import bandpass, squared_envelope
+        v = as_signal(vibration, "vibration", min_len=3)
+        e = squared_envelope(bandpass(v, fs, band_hz))
+        w = (vibration_window_deg[0] / 360.0, vibration_window_deg[1] / 360.0)
+        s0, s1 = _parity_stats(e, fs, t, w)
+        parity = 0 if s0 >= s1 else 1
+        hi, lo = max(s0, s1), min(s0, s1)
+        ratio = float(hi / lo) if lo > 0 else float("inf")
+        details = {"envelope_after_even": float(s0), "envelope_after_odd": float(s1)}
+        method = "vibration"
+        tail = ("if the sensor is nearer cylinder 4, or cylinder 4 slaps harder, the cycle is off by "
+                "360 deg: cylinders 1<->4 and 3<->2 swap and odd-harmonic phases flip by 180 deg")
+        if ratio >= min_ratio:
+            amb = (f"firing TDC inferred from vibration only (envelope after the chosen TDC {ratio:.3g}x "
+                   f"the other); assumes the sensor is nearest cylinder 1; {tail}")
+        else:
+            amb = (f"AMBIGUOUS: vibration after both TDCs is similar (ratio {ratio:.3g}); "
+                   f"the firing TDC is a guess; {tail}")
+    else:
+        parity, ratio, method = 0, 1.0, "assumed"
+        amb = ("AMBIGUOUS: no pressure, cam or vibration evidence; the first tacho pulse is assumed to be "
+               "firing TDC (50% chance of a 360-deg error)")
+    allp = t[parity:]
+    return FiringPulses(times_s=allp[0::2].copy(), all_pulses_s=allp.copy(), parity=parity,
+                        method=method, ratio=ratio, ambiguity=amb, details=details)
