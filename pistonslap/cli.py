@@ -15,7 +15,8 @@ from .config import PistonslapError
 
 # Order here is the order in ``pistonslap --help``.
 COMMAND_MODULES = [
-    "pistonslap.engine_model.cli",   # simulate, pressure-fit
+    "pistonslap.engine_model.cli",   # simulate
+    "pistonslap.engine_model.pressure_cli",  # pressure, pressure-fit
     "pistonslap.fe_block.cli",       # block-build, update-block
     "pistonslap.signal.cli",         # features, kurtogram
     "pistonslap.cases.cli",          # sweep, cases, import, rig

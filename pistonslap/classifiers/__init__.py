@@ -1,1 +1,34 @@
-"""pistonslap.classifiers"""
+"""pistonslap.classifiers: the seed's three-stage diagnosis, scikit-learn style.
+
+Stages (seed section 5)
+    :class:`DetectionMLP` -- stage 1, slap or normal from amplitude features.
+    :class:`PNN` -- stage 2, which cylinder, from phase features (Specht's
+    class-averaged rule or MATLAB newpnn's summed rule).
+    :class:`SeverityMLP` -- stage 3, one linear-output MLP per speed; severity
+    0.5 = 3x, 1.0 = 6x clearance, :func:`clearance_ratio_from_severity`.
+Criterion and model choice
+    :func:`fitness` (seed Eq. (6)), :func:`select_hidden_size` ->
+    :class:`SelectionTable`.
+Pipeline
+    :class:`DiagnosisPipeline` (fit / diagnose / save / load), :class:`ModelError`.
+Training sets
+    :class:`FeatureSet`, :func:`build_seed_design`, :func:`vary_features`;
+    toy features for tests in :mod:`pistonslap.classifiers.synthetic`.
+"""
+from .design import FeatureSet, build_seed_design, vary_features
+from .detection import DetectionMLP
+from .diagnosis import (SEED_AMPLITUDE_HARMONICS, SEED_PHASE_HARMONICS, DiagnosisPipeline,
+                        ModelError)
+from .fitness import fitness
+from .pnn import PNN, embed_phases
+from .selection import SelectionTable, select_hidden_size
+from .severity import (SEVERITY_TO_CLEARANCE, SeverityMLP, clearance_ratio_from_severity,
+                       severity_from_clearance_ratio)
+
+__all__ = [
+    "DetectionMLP", "PNN", "embed_phases", "SeverityMLP", "SEVERITY_TO_CLEARANCE",
+    "clearance_ratio_from_severity", "severity_from_clearance_ratio",
+    "fitness", "select_hidden_size", "SelectionTable",
+    "DiagnosisPipeline", "ModelError", "SEED_AMPLITUDE_HARMONICS", "SEED_PHASE_HARMONICS",
+    "FeatureSet", "build_seed_design", "vary_features",
+]

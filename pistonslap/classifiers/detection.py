@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.neural_network import MLPClassifier
-from sklearn.utils.multiclass import unique_labels
+from sklearn.utils.multiclass import check_classification_targets, unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._layers import hidden_tuple, minmax_apply, minmax_fit, mlp_forward
+from ._layers import hidden_tuple, one_blas_thread, minmax_apply, minmax_fit, mlp_forward
 
 
 class DetectionMLP(ClassifierMixin, BaseEstimator):
@@ -38,7 +38,8 @@ class DetectionMLP(ClassifierMixin, BaseEstimator):
     Attributes
     ----------
     classes_ : ndarray, shape (2,)
-        ``[0, 1]``.
+        The two training labels, sorted (``[0, 1]`` in the pipeline); the
+        network output is the probability of ``classes_[1]``.
     n_features_in_ : int
     center_, half_range_ : ndarray, shape (n_features,)
         Input scaling fitted on the training data.
@@ -64,27 +65,30 @@ class DetectionMLP(ClassifierMixin, BaseEstimator):
         X : array-like, shape (n_samples, n_features)
             Selected envelope-harmonic amplitudes.
         y : array-like, shape (n_samples,)
-            0 (normal) or 1 (slap); both must occur.
+            0 (normal) or 1 (slap), both present (any two labels work; the
+            larger is the positive class).
 
         Returns
         -------
         self
         """
         X, y = validate_data(self, X, y, dtype=np.float64)
-        y = np.asarray(y)
-        labels = unique_labels(y)
-        if not np.all(np.isin(labels, [0, 1])):
-            raise ValueError(f"y: got labels {labels.tolist()}; allowed: 0 (normal) and 1 (slap)")
-        if labels.size != 2:
-            raise ValueError("y: training data must contain both normal (0) and slap (1) cases")
-        self.classes_ = np.array([0, 1])
+        check_classification_targets(y)
+        self.classes_ = unique_labels(y)
+        if self.classes_.size > 2:
+            raise ValueError(f"y: got {self.classes_.size} classes; Only binary classification "
+                             "is supported (0 = normal, 1 = slap).")
+        if self.classes_.size < 2:
+            raise ValueError(f"y: got 1 class {self.classes_.tolist()}; allowed: both normal (0) "
+                             "and slap (1) cases")
         self.center_, self.half_range_ = minmax_fit(X)
         Z = minmax_apply(X, self.center_, self.half_range_)
         net = MLPClassifier(hidden_layer_sizes=hidden_tuple(self.hidden_layer_sizes),
                             activation="logistic", solver="lbfgs", alpha=self.alpha,
                             max_iter=self.max_iter, tol=self.tol,
                             random_state=self.random_state)
-        net.fit(Z, y.astype(int))
+        with one_blas_thread():
+            net.fit(Z, (y == self.classes_[1]).astype(int))
         self.coefs_ = [np.array(W) for W in net.coefs_]
         self.intercepts_ = [np.array(b) for b in net.intercepts_]
         self.n_iter_ = int(net.n_iter_)
@@ -110,7 +114,7 @@ class DetectionMLP(ClassifierMixin, BaseEstimator):
         return np.column_stack([1.0 - p, p])
 
     def predict(self, X):
-        """0 (normal) or 1 (slap) per row, threshold 0.5 on the output.
+        """0 (normal) or 1 (slap) per row (``classes_``), threshold 0.5 on the output.
 
         Parameters
         ----------
@@ -118,15 +122,21 @@ class DetectionMLP(ClassifierMixin, BaseEstimator):
 
         Returns
         -------
-        ndarray of int, shape (n_samples,)
+        ndarray, shape (n_samples,)
         """
-        return (self.predict_proba(X)[:, 1] >= 0.5).astype(int)
+        p = self.predict_proba(X)[:, 1]
+        return self.classes_[(p >= 0.5).astype(int)]
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.classifier_tags.multi_class = False  # one log-sigmoid output: binary only
+        return tags
 
     # ---- plain-array state for saving (see diagnosis.DiagnosisPipeline.save)
     def _export_state(self):
         check_is_fitted(self, "coefs_")
         meta = {"n_features_in": int(self.n_features_in_), "n_layers": len(self.coefs_),
-                "n_iter": self.n_iter_}
+                "n_iter": self.n_iter_, "classes": self.classes_.tolist()}
         arrays = {"center": self.center_, "half_range": self.half_range_}
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             arrays[f"coef{i}"] = W
@@ -141,5 +151,5 @@ class DetectionMLP(ClassifierMixin, BaseEstimator):
         self.half_range_ = np.asarray(arrays["half_range"], dtype=float)
         self.n_features_in_ = int(meta["n_features_in"])
         self.n_iter_ = int(meta["n_iter"])
-        self.classes_ = np.array([0, 1])
+        self.classes_ = np.asarray(meta["classes"])
         return self

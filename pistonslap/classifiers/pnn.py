@@ -160,7 +160,8 @@ class PNN(ClassifierMixin, BaseEstimator):
         ndarray, shape (n_samples,)
             Labels from ``classes_``.
         """
-        return self.classes_[np.argmax(self._class_log_scores(X), axis=1)]
+        scores = self._class_log_scores(X)
+        return self.classes_[np.argmax(scores, axis=1)]
 
     def _export_state(self):
         check_is_fitted(self, "patterns_")

@@ -16,7 +16,7 @@ from sklearn.metrics import r2_score
 from sklearn.neural_network import MLPRegressor
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._layers import hidden_tuple, minmax_apply, minmax_fit, mlp_forward
+from ._layers import hidden_tuple, one_blas_thread, minmax_apply, minmax_fit, mlp_forward
 
 #: Clearance ratio (clearance / normal clearance) per unit of severity.
 SEVERITY_TO_CLEARANCE = 6.0
@@ -61,7 +61,8 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
     """One log-sigmoid/linear MLP per speed (optionally per speed and cylinder).
 
     Inputs of each row are divided by its load in N m (the seed found the
-    amplitude growth roughly linear in load), then scaled to [-1, 1] with the
+    amplitude growth roughly linear in load), optionally raised to
+    ``amplitude_power``, then scaled to [-1, 1] with the
     minimum and maximum of that speed group's training rows. The output layer
     is linear (MATLAB ``purelin``; scikit-learn ``MLPRegressor`` with
     ``activation="logistic"``), so outputs extrapolate beyond the trained
@@ -74,16 +75,25 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
 
     Parameters
     ----------
-    hidden_layer_sizes : int or tuple of int, default=5
-    alpha : float, default=1e-3
-        L2 weight penalty; it keeps the hidden units out of saturation, which
-        is what lets a network trained on two severities extrapolate.
+    hidden_layer_sizes : int or tuple of int, default=10
+    alpha : float, default=0.1
+        L2 weight penalty. It keeps the log-sigmoid hidden units out of
+        saturation, which is what lets a network trained on two severities
+        extrapolate (on the toy features of :mod:`.synthetic`, 8x read 0.75 of
+        its true ratio with ``alpha=1e-4`` and 0.96 with 0.1; much larger
+        values shrink every output towards the mean).
     max_iter : int, default=3000
     tol : float, default=1e-7
     random_state : int, default=0
     speeds_rpm : sequence of float or None, default=None
         Nominal speeds to group training rows by (each row goes to the
         nearest). None: the distinct training speeds rounded to 1 rpm.
+    amplitude_power : float, default=1.0
+        Inputs are ``(X / load_Nm) ** amplitude_power``. 1 is the seed. The
+        squared envelope is quadratic in the vibration, so where impacts grow
+        linearly with clearance its harmonic amplitudes grow quadratically;
+        0.5 makes such inputs linear again, which the log-sigmoid layer
+        extrapolates much better (see the tests and benchmark).
     by_cylinder : bool, default=False
         Train one model per (speed, cylinder); the cylinder (from the
         localisation stage) then picks the model. The seed used per speed
@@ -101,15 +111,27 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
     n_features_in_ : int
     """
 
-    def __init__(self, hidden_layer_sizes=5, alpha=1e-3, max_iter=3000, tol=1e-7,
-                 random_state=0, speeds_rpm=None, by_cylinder=False):
+    def __init__(self, hidden_layer_sizes=10, alpha=0.1, max_iter=3000, tol=1e-7,
+                 random_state=0, speeds_rpm=None, amplitude_power=1.0, by_cylinder=False):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.alpha = alpha
         self.max_iter = max_iter
         self.tol = tol
         self.random_state = random_state
         self.speeds_rpm = speeds_rpm
+        self.amplitude_power = amplitude_power
         self.by_cylinder = by_cylinder
+
+    def _load_scaled(self, X, load):
+        p = self.amplitude_power
+        if not (np.isscalar(p) and np.isfinite(p) and p > 0):
+            raise ValueError(f"amplitude_power: got {p!r}; allowed: a finite number > 0")
+        Xl = X / load[:, None]
+        if p == 1:
+            return Xl
+        if np.any(Xl < 0):
+            raise ValueError("X: amplitude_power != 1 needs amplitudes >= 0")
+        return Xl ** p
 
     def _nearest(self, speeds, speed_rpm):
         return speeds[np.argmin(np.abs(speed_rpm[:, None] - speeds[None, :]), axis=1)]
@@ -146,7 +168,7 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
             cyl = _per_row("cylinder", cylinder, n).astype(int)
         else:
             cyl = np.zeros(n, dtype=int)
-        Xl = X / load[:, None]
+        Xl = self._load_scaled(X, load)
         sizes = hidden_tuple(self.hidden_layer_sizes)
         self.groups_, self.models_ = [], []
         for s in nominal:
@@ -159,7 +181,8 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
                 net = MLPRegressor(hidden_layer_sizes=sizes, activation="logistic",
                                    solver="lbfgs", alpha=self.alpha, max_iter=self.max_iter,
                                    tol=self.tol, random_state=self.random_state)
-                net.fit(minmax_apply(Xl[rows], center, half), y[rows])
+                with one_blas_thread():
+                    net.fit(minmax_apply(Xl[rows], center, half), y[rows])
                 self.groups_.append((float(s), int(c)))
                 self.models_.append({"center": center, "half_range": half,
                                      "coefs": [np.array(W) for W in net.coefs_],
@@ -208,7 +231,7 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
             cyl = _per_row("cylinder", cylinder, n).astype(int)
         else:
             cyl = np.zeros(n, dtype=int)
-        Xl = X / load[:, None]
+        Xl = self._load_scaled(X, load)
         out = np.full(n, np.nan)
         index = {g: i for i, g in enumerate(self.groups_)}
         for key in set(zip(model_speed.tolist(), cyl.tolist())):

@@ -157,34 +157,62 @@ class PinJoint:
 
 @dataclass(frozen=True)
 class Combustion:
-    """Polytropic compression/expansion plus Wiebe heat release (see ``pressure.py``)."""
+    """Polytropic compression/expansion plus Wiebe heat release (model in ``pressure.py``).
+
+    Speed/load dependence is linear about the reference point 2000 rpm, 80 N m:
+    ``value(N, T) = value + per_krpm (N - 2000)/1000 + per_100Nm (T - 80)/100``.
+    The load (brake torque) fixes the trapped charge (manifold pressure), and
+    the heat release follows from the charge via ``heat_release_fraction``.
+    """
     polytropic_compression: float = 1.32
     polytropic_expansion: float = 1.28
     wiebe_a: float = 5.0
     wiebe_m: float = 2.0        #: exponent convention: x_b = 1 - exp(-a ((th-th0)/dth)^(m+1))
-    burn_duration_deg: float = 50.0
+    burn_duration_deg: float = 55.0     #: deg, Wiebe duration at 2000 rpm, 80 N m
+    burn_per_krpm: float = 3.0          #: deg longer burn per 1000 rpm above 2000
+    burn_per_100Nm: float = -10.0       #: deg longer burn per 100 N m above 80 (light load burns slower)
     #: spark advance, deg BTDC, at 2000 rpm and 80 N m; varies with speed and load below
-    ignition_deg_btdc: float = 25.0
-    ignition_per_krpm: float = 4.0      #: deg more advance per 1000 rpm above 2000
+    ignition_deg_btdc: float = 28.0
+    ignition_per_krpm: float = 3.0      #: deg more advance per 1000 rpm above 2000
     ignition_per_100Nm: float = -8.0    #: deg more advance per 100 N m above 80 N m
     ignition_offset_deg: float = 0.0    #: deg extra advance (physics switch "ignition_timing")
-    intake_pressure_Pa: float = 1.0e5   #: manifold pressure at the reference load (see pressure.py)
-    fmep_Pa: float = 1.3e5              #: friction + pumping mean effective pressure
+    ignition_delay_deg: float = 4.0     #: deg from spark to the start of the Wiebe burn
+    #: fraction of the fuel energy that appears as apparent (net) heat release
+    #: (the rest: wall heat loss, incomplete combustion)
+    heat_release_fraction: float = 0.80
+    charge_temperature_K: float = 330.0  #: K, trapped charge at intake BDC
+    max_intake_pressure_Pa: float = 1.0e5  #: wide-open-throttle manifold pressure; a load needing more is refused
+    fmep_Pa: float = 0.9e5              #: mechanical friction mean effective pressure at 2000 rpm
+    fmep_per_krpm: float = 0.15e5       #: Pa more friction MEP per 1000 rpm above 2000
     cov_peak_pressure: float = 0.0      #: cycle-to-cycle coefficient of variation of peak pressure
     exhaust_pressure_Pa: float = 1.05e5
+    evo_deg_atdc: float = 130.0         #: exhaust valve opening, deg after firing TDC
+    blowdown_deg: float = 80.0          #: deg over which the cylinder blows down to exhaust pressure
+    valve_overlap_deg: float = 40.0     #: deg around gas-exchange TDC where exhaust -> intake pressure
 
     def __post_init__(self):
-        check_range("polytropic_compression", self.polytropic_compression, 1.0, 1.67)
-        check_range("polytropic_expansion", self.polytropic_expansion, 1.0, 1.67)
+        check_range("polytropic_compression", self.polytropic_compression, 1.0, 1.67, lo_open=True)
+        check_range("polytropic_expansion", self.polytropic_expansion, 1.0, 1.67, lo_open=True)
         check_positive("wiebe_a", self.wiebe_a)
         check_range("wiebe_m", self.wiebe_m, 0, 10)
         check_range("burn_duration_deg", self.burn_duration_deg, 5, 180)
+        check_range("burn_per_krpm", self.burn_per_krpm, -30, 30)
+        check_range("burn_per_100Nm", self.burn_per_100Nm, -60, 60)
         check_range("ignition_deg_btdc", self.ignition_deg_btdc, -30, 80)
+        check_range("ignition_per_krpm", self.ignition_per_krpm, -30, 30)
+        check_range("ignition_per_100Nm", self.ignition_per_100Nm, -60, 60)
         check_range("ignition_offset_deg", self.ignition_offset_deg, -30, 30)
-        check_positive("intake_pressure_Pa", self.intake_pressure_Pa)
+        check_range("ignition_delay_deg", self.ignition_delay_deg, 0, 40)
+        check_range("heat_release_fraction", self.heat_release_fraction, 0, 1, lo_open=True)
+        check_range("charge_temperature_K", self.charge_temperature_K, 200, 600)
+        check_positive("max_intake_pressure_Pa", self.max_intake_pressure_Pa)
         check_positive("fmep_Pa", self.fmep_Pa, allow_zero=True)
+        check_range("fmep_per_krpm", self.fmep_per_krpm, -1e5, 1e5)
         check_range("cov_peak_pressure", self.cov_peak_pressure, 0, 0.5)
         check_positive("exhaust_pressure_Pa", self.exhaust_pressure_Pa)
+        check_range("evo_deg_atdc", self.evo_deg_atdc, 60, 180)
+        check_range("blowdown_deg", self.blowdown_deg, 10, 180)
+        check_range("valve_overlap_deg", self.valve_overlap_deg, 0, 120)
 
 
 @dataclass(frozen=True)

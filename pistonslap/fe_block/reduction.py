@@ -67,14 +67,31 @@ def rayleigh_coefficients(zeta: float, band_hz) -> tuple[float, float]:
 
 
 class _Factor:
-    """Sparse LU of a symmetric matrix, a symmetric-friendly ordering."""
+    """Sparse Cholesky of a symmetric positive definite matrix (NGsolve's, threaded).
+
+    SuperLU (scipy) took 47 s to factor a 99k-DOF block that this does in 1.5 s.
+    """
 
     def __init__(self, A):
-        self.lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A",
-                            options=dict(SymmetricMode=True))
+        import ngsolve as ngs
+
+        A = sp.coo_matrix(A)
+        self.n = A.shape[0]
+        self._A = ngs.la.SparseMatrixd.CreateFromCOO(A.row, A.col, A.data, self.n, self.n)
+        with ngs.TaskManager():
+            self._inv = self._A.Inverse(inverse="sparsecholesky")
+        self._x = self._A.CreateVector()
+        self._b = self._A.CreateVector()
+        self._ngs = ngs
 
     def solve(self, b):
-        return self.lu.solve(np.asarray(b))
+        b = np.asarray(b, float)
+        if b.ndim == 2:
+            return np.column_stack([self.solve(c) for c in b.T]) if b.shape[1] else b.copy()
+        self._b.FV().NumPy()[:] = b
+        with self._ngs.TaskManager():
+            self._x.data = self._inv * self._b
+        return self._x.FV().NumPy().copy()
 
 
 def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400) -> ReducedModel:

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.signal import firwin, lfilter
+from scipy.signal import firwin, upfirdn
 
 from ._checks import SignalError, as_signal, check_fs, check_int
 
-__all__ = ["KurtogramResult", "fast_kurtogram", "kurtogram_levels", "band_envelope"]
+__all__ = ["KurtogramResult", "fast_kurtogram", "kurtogram_levels", "band_envelope", "band_envelope_t0"]
 
 
 @lru_cache(maxsize=None)
@@ -58,12 +58,19 @@ def _kurt(x: np.ndarray) -> float:
     return float(k - (2.0 if np.iscomplexobj(x) else 3.0))
 
 
+def _fir_decimate(h: np.ndarray, x: np.ndarray, q: int, phase: int) -> np.ndarray:
+    """``lfilter(h, 1, x)[phase::q]`` computed polyphase (only the kept outputs)."""
+    n_out = len(range(phase, x.size, q))
+    pad = np.zeros(q - phase, dtype=x.dtype)
+    return upfirdn(h, np.concatenate([pad, x]), 1, q)[1:1 + n_out]
+
+
 def _split2(x: np.ndarray):
     """Binary split: (low, high) halves, each decimated by 2, natural order."""
     h, g, _ = _filters()
     n = x.size
-    a = lfilter(h, 1.0, x)[1::2]
-    d = lfilter(g, 1.0, x)[1::2]
+    a = _fir_decimate(h, x, 2, 1)  # MATLAB a(2:2:N)
+    d = _fir_decimate(g, x, 2, 1)
     # (-1)^k with k from 1 (MATLAB indexing): shifts the mirrored upper half
     # back to positive frequencies so deeper splits stay in natural order.
     d = d * np.where(np.arange(1, d.size + 1) % 2 == 1, -1.0, 1.0)
@@ -73,7 +80,7 @@ def _split2(x: np.ndarray):
 def _split3(x: np.ndarray):
     """Split into thirds, each decimated by 3 (leaves of the tree)."""
     _, _, hs = _filters()
-    return [lfilter(hk, 1.0, x)[2::3] for hk in hs]
+    return [_fir_decimate(hk, x, 3, 2) for hk in hs]  # MATLAB a(3:3:N)
 
 
 def kurtogram_levels(nlevel: int) -> np.ndarray:
@@ -118,6 +125,10 @@ class KurtogramResult:
         rate ``fs / decimation``.
     decimation : int
         Decimation factor of ``envelope`` relative to ``fs``.
+    envelope_t0_s : float
+        Time (s) that ``envelope[0]`` stands for: the causal filters of the
+        tree delay a band by several of its samples, so ``envelope[j]`` is
+        at ``envelope_t0_s + j*decimation/fs`` (see ``envelope_time_s``).
     """
 
     grid: np.ndarray
@@ -134,6 +145,13 @@ class KurtogramResult:
     nlevel: int
     envelope: np.ndarray | None
     decimation: int
+    envelope_t0_s: float = 0.0
+
+    @property
+    def envelope_time_s(self) -> np.ndarray:
+        """Time (s) of each ``envelope`` sample, the filter bank's delay removed."""
+        n = 0 if self.envelope is None else self.envelope.size
+        return self.envelope_t0_s + np.arange(n) * self.decimation / self.fs
 
 
 def _grid(x: np.ndarray, nlevel: int) -> np.ndarray:
@@ -193,7 +211,7 @@ def band_envelope(x, fs: float, level: float, fc_hz: float):
     fs = check_fs(fs)
     x = x - x.mean()
     third = abs(level - round(level)) > 1e-6
-    lev2 = int(np.floor(level - (np.log2(3) - 1))) if third else int(round(level))
+    lev2 = int(round(level - np.log2(3))) if third else int(round(level))
     if lev2 < 0:
         raise SignalError(f"level {level!r} is not a level of the 1/3-binary tree")
     bw_norm = 2.0 ** (-(level + 1))
@@ -218,6 +236,33 @@ def band_envelope(x, fs: float, level: float, fc_hz: float):
         node = _split3(node)[k]
         dec *= 3
     return node, dec
+
+
+def band_envelope_t0(fs: float, level: float, fc_hz: float) -> float:
+    """Time (s) of sample 0 of :func:`band_envelope` (negative: the tree's delay).
+
+    Found by passing a unit impulse through the same band and locating the
+    peak of its envelope (parabolic interpolation), so it is exactly the
+    delay of the filters used.
+    """
+    fs = check_fs(fs)
+    third = abs(level - round(level)) > 1e-6
+    lev2 = int(round(level - np.log2(3))) if third else int(round(level))
+    if level == 0:
+        return 0.0
+    n = 2 ** (lev2 + 1) * 3 * 64
+    p = n // 2
+    x = np.zeros(n)
+    x[p] = 1.0
+    env, dec = band_envelope(x, fs, level, fc_hz)
+    m = np.abs(env) ** 2
+    j = int(np.argmax(m))
+    frac = 0.0
+    if 0 < j < m.size - 1:
+        a, b, c = m[j - 1], m[j], m[j + 1]
+        den = a - 2 * b + c
+        frac = 0.5 * (a - c) / den if den != 0 else 0.0
+    return float((p - (j + frac) * dec) / fs)
 
 
 def fast_kurtogram(x, fs: float, nlevel: int = 7, *, envelope: bool = True) -> KurtogramResult:
@@ -263,7 +308,8 @@ def fast_kurtogram(x, fs: float, nlevel: int = 7, *, envelope: bool = True) -> K
     fc = fs * (col / (3 * 2 ** (nlevel + 1)) + 2.0 ** (-2 - lev))
     bw = fs * 2.0 ** (-(lev + 1))
     env, dec = (band_envelope(x, fs, lev, fc) if envelope else (None, 1))
+    t0 = band_envelope_t0(fs, lev, fc) if envelope else 0.0
     return KurtogramResult(grid=grid, levels=levels, freq_hz=freq, kmax=float(grid[row, col]),
                            level=lev, row=row, col=col, fc_hz=float(fc), bandwidth_hz=float(bw),
                            band_hz=(float(fc - bw / 2), float(fc + bw / 2)), fs=fs, nlevel=nlevel,
-                           envelope=env, decimation=dec)
+                           envelope=env, decimation=dec, envelope_t0_s=t0)

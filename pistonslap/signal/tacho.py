@@ -234,8 +234,9 @@ def firing_pulses(pulse_times_s, fs: float, *, pressure=None, cam=None, vibratio
         details = {"pressure_near_even_Pa": float(s0), "pressure_near_odd_Pa": float(s1)}
         method = "pressure"
         if ratio >= min_ratio:
+            how = "with none at the other TDC" if not np.isfinite(ratio) else f"{ratio:.3g}x the other TDC's"
             amb = (f"firing TDC chosen from cylinder-1 pressure (near-TDC pressure above its floor "
-                   f"{ratio:.3g}x higher than at the other TDC); unambiguous")
+                   f"{how}); unambiguous")
         else:
             amb = (f"AMBIGUOUS: cylinder-1 pressure is nearly equal at both TDCs (ratio {ratio:.3g}); "
                    "a motored or misfiring cylinder 1 cannot mark the firing stroke")
@@ -268,7 +269,8 @@ def firing_pulses(pulse_times_s, fs: float, *, pressure=None, cam=None, vibratio
         tail = ("if the sensor is nearer cylinder 4, or cylinder 4 slaps harder, the cycle is off by "
                 "360 deg: cylinders 1<->4 and 3<->2 swap and odd-harmonic phases flip by 180 deg")
         if ratio >= min_ratio:
-            amb = (f"firing TDC inferred from vibration only (envelope after the chosen TDC {ratio:.3g}x "
+            how = "far above" if not np.isfinite(ratio) else f"{ratio:.3g}x"
+            amb = (f"firing TDC inferred from vibration only (envelope after the chosen TDC {how} "
                    f"the other); assumes the sensor is nearest cylinder 1; {tail}")
         else:
             amb = (f"AMBIGUOUS: vibration after both TDCs is similar (ratio {ratio:.3g}); "

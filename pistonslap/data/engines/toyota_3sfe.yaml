@@ -46,17 +46,26 @@ contact:                        # seed Eq. 4-5
 pin:
   friction_coefficient: 0.0     # physics switch; seed section 2 neglects pin friction
   pin_radius: 0.0105            # [E] 21 mm pin
-combustion:
+combustion:                     # model: pistonslap/engine_model/pressure.py
   polytropic_compression: 1.32  # [E] 1.30-1.35
   polytropic_expansion: 1.28    # [E] 1.25-1.30
   wiebe_a: 5.0                  # [C] usual value
-  wiebe_m: 2.0                  # [C] 2-3 usual
-  burn_duration_deg: 50.0       # [E] 40-70 deg
-  ignition_deg_btdc: 25.0       # [E] part-load spark 20-35 deg BTDC
-  ignition_per_krpm: 4.0        # [E] more advance at speed
+  wiebe_m: 2.0                  # [C] 2-3 usual (exponent m+1 convention)
+  burn_duration_deg: 55.0       # [E] 40-70 deg, at 2000 rpm / 80 N m
+  burn_per_krpm: 3.0            # [E] burn angle grows slowly with speed (turbulence scales with speed)
+  burn_per_100Nm: -10.0         # [E] light load burns slower (more residual gas)
+  ignition_deg_btdc: 28.0       # [E] part-load spark 20-35 deg BTDC; puts peak pressure 11-14 deg ATDC
+  ignition_per_krpm: 3.0        # [E] more advance at speed
   ignition_per_100Nm: -8.0      # [E] less advance at load
   ignition_offset_deg: 0.0      # physics switch "ignition_timing"
-  intake_pressure_Pa: 1.0e5
-  fmep_Pa: 1.3e5                # [E] friction + pumping MEP of a 2 L SI engine at part load
+  ignition_delay_deg: 4.0       # [E] flame development before the Wiebe burn
+  heat_release_fraction: 0.80   # [E] apparent heat release / fuel energy (wall heat loss ~20%)
+  charge_temperature_K: 330.0   # [E] trapped charge with residual gas at intake BDC
+  max_intake_pressure_Pa: 1.0e5 # naturally aspirated: wide-open-throttle manifold pressure
+  fmep_Pa: 0.9e5                # [E] mechanical friction MEP of a 2 L SI engine at 2000 rpm (pumping comes from the trace)
+  fmep_per_krpm: 0.15e5         # [E] friction grows with speed
   cov_peak_pressure: 0.0        # physics switch; the seed's model is cycle-to-cycle deterministic
-  exhaust_pressure_Pa: 1.05e5
+  exhaust_pressure_Pa: 1.05e5   # [E] exhaust back pressure
+  evo_deg_atdc: 130.0           # [E] exhaust valve opens ~50 deg before BDC
+  blowdown_deg: 80.0            # [E] blowdown to exhaust pressure
+  valve_overlap_deg: 40.0       # [E] intake/exhaust overlap around gas-exchange TDC

@@ -1,0 +1,379 @@
+"""Blinded benchmark of ``pistonslap explain`` (issue 7).
+
+Each trial (seeded) makes "recordings" from a truth model the explainer is
+not told about, writes them as HDF5 files (the truth goes to ``/truth``,
+which ``explain`` never reads) and runs :func:`pistonslap.explain.explain`
+on them with the nominal engine:
+
+- library trials: one library effect, chosen at random, at a random magnitude;
+- null trials: nothing changed;
+- out-of-library trials: an extra impact (a damped ring) at a fixed crank
+  angle in every cycle, like valve seating.
+
+Nuisances in every trial: white noise, a sensor gain error, tacho jitter,
+cycle-to-cycle combustion variation (COV 1 %) and, with ``--block``, a block
+whose Young's modulus differs by 1-3 % from the model's.
+
+Scores: right physics named first, parameter within 10 % (timing within
+1 deg), held-out residual reduction (>= 50 %), null trials with something
+found (<= 5 %), out-of-library effects reported unexplained with a crank
+window of IoU >= 0.5 with the true one (the crank extent where the added
+impact's own cycle-averaged energy is above 25 % of its peak, in the band
+explain reports).
+
+Resumable: each finished trial is a JSON file in ``OUT/trials``; rerunning
+skips them. ``--trials N`` sets how many; ``--summary`` only prints.
+
+    python benchmarks/bench_explain.py --trials 20 --out /tmp/bench_explain
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+LIB_EFFECTS = {
+    # name: (engine field or filter, sampler(rng) -> values)
+    "pin_offset": lambda r: {"pin_offset": float(r.choice([-1, 1]) * r.uniform(0.6e-3, 1.5e-3))},
+    "pin_friction": lambda r: {"friction_coefficient": float(r.uniform(0.08, 0.25))},
+    "clearance": lambda r: {"clearance_scale": float(r.choice([r.uniform(0.5, 0.7), r.uniform(1.6, 3.0)]))},
+    "ignition_timing": lambda r: {"ignition_offset_deg": float(r.choice([-1, 1]) * r.uniform(3.0, 8.0))},
+    "combustion_variability": lambda r: {"cov_peak_pressure": float(r.uniform(0.06, 0.15))},
+    "film_stiffness": lambda r: {"film_stiffness": float(2e5 * r.choice([1 / r.uniform(3, 8), r.uniform(3, 8)]))},
+    "film_damping": lambda r: {"film_damping": float(1e3 * r.choice([1 / r.uniform(3, 8), r.uniform(3, 8)]))},
+    "contact_stiffness": lambda r: {"contact_stiffness": float(1e11 * r.choice([1 / r.uniform(5, 30), r.uniform(2, 8)]))},
+    "block_mode": lambda r: {"frequency_hz": float(r.uniform(800, 8000)), "damping_ratio": float(r.uniform(0.01, 0.04)),
+                             "coupling": float(r.uniform(1.5, 4.0))},
+    "sensor_resonance": lambda r: {"frequency_hz": float(r.uniform(2500, 9000)),
+                                   "damping_ratio": float(r.uniform(0.03, 0.1))},
+}
+#: the parameter scored for each effect
+KEY_PARAM = {"pin_offset": "pin_offset", "pin_friction": "friction_coefficient",
+             "clearance": "clearance_scale", "ignition_timing": "ignition_offset_deg",
+             "combustion_variability": "cov_peak_pressure", "film_stiffness": "film_stiffness",
+             "film_damping": "film_damping", "contact_stiffness": "contact_stiffness",
+             "block_mode": "frequency_hz", "sensor_resonance": "frequency_hz"}
+
+DEFAULT_OPS = ((1500.0, 50.0), (2000.0, 80.0), (3000.0, 110.0))
+
+
+def trial_plan(i: int, seed: int):
+    """(kind, effect name or None, values, rng) of trial ``i``: 60 % library, 20 % null, 20 % out."""
+    rng = np.random.default_rng([seed, i])
+    u = (i * 0.618034 + (seed % 7) * 0.1) % 1.0   # low-discrepancy: kinds well mixed for few trials
+    if u < 0.2:
+        return "null", None, {}, rng
+    if u < 0.4:
+        return "out_of_library", "extra_impact", {
+            "crank_deg": float(rng.uniform(0, 720)), "frequency_hz": float(rng.uniform(1500, 6000)),
+            "decay_ms": float(rng.uniform(0.5, 1.5)), "relative_amplitude": float(rng.uniform(2.0, 4.0))}, rng
+    names = sorted(LIB_EFFECTS)
+    name = names[int(rng.integers(len(names)))]
+    return "library", name, LIB_EFFECTS[name](rng), rng
+
+
+def _jitter_tacho(rec, rng, jitter_s: float):
+    """Rebuild the tacho as 5 V pulses at the original edges plus Gaussian timing jitter."""
+    from pistonslap.recording import Channel
+    from pistonslap.signal.tacho import tacho_pulses
+    ch = rec["tacho"]
+    t = tacho_pulses(ch.data, ch.fs)
+    t = t + rng.normal(0.0, jitter_s, t.size)
+    n = ch.data.size
+    x = np.zeros(n)
+    width = int(0.0005 * ch.fs) + 1
+    for ti in t:
+        k = int(round(ti * ch.fs))
+        x[max(k, 0):min(k + width, n)] = 5.0
+    rec.channels["tacho"] = Channel(x, ch.fs, ch.unit, ch.quantity, ch.cylinder, ch.location)
+
+
+def _crank_to_time(rec):
+    """Function crank angle (deg, cumulative from the first firing pulse) -> time (s)."""
+    from pistonslap.signal.tacho import firing_pulses, tacho_pulses
+    ch = rec["tacho"]
+    pulses = tacho_pulses(ch.data, ch.fs)
+    p1 = rec["pressure_1"].data if "pressure_1" in rec else None
+    fp = firing_pulses(pulses, ch.fs, pressure=p1, vibration=rec["accel"].data)
+    allp = np.asarray(fp.all_pulses_s)
+    theta = np.arange(allp.size) * 360.0
+    return lambda deg: np.interp(deg, theta, allp, left=np.nan, right=np.nan), allp.size // 2
+
+
+def _add_impact(rec, eff, band_energy_ref):
+    """Add a damped ring at a fixed crank angle in every cycle; returns the added signal."""
+    from pistonslap.recording import Channel
+    ch = rec["accel"]
+    to_t, n_cyc = _crank_to_time(rec)
+    n = ch.data.size
+    t = np.arange(n) / ch.fs
+    add = np.zeros(n)
+    amp = eff["relative_amplitude"] * band_energy_ref
+    tau = eff["decay_ms"] * 1e-3
+    for c in range(-1, n_cyc + 1):
+        t0 = to_t(c * 720.0 + eff["crank_deg"])
+        if not np.isfinite(t0):
+            continue
+        m = (t >= t0) & (t < t0 + 8 * tau)
+        tt = t[m] - t0
+        add[m] += amp * np.sin(2 * np.pi * eff["frequency_hz"] * tt) * np.exp(-tt / tau)
+    rec.channels["accel"] = Channel(ch.data + add, ch.fs, ch.unit, ch.quantity, ch.cylinder, ch.location)
+    return add
+
+
+def truth_window(rec_with, add, eff, spec) -> tuple[float, float]:
+    """Crank extent (deg) where the added impact's cycle-averaged band energy is >= 25 % of its peak."""
+    from pistonslap.recording import Channel, Recording
+    from pistonslap.explain.features import align
+    r = Recording(rec_with.speed_rpm, rec_with.load_Nm, "impact", "simulation",
+                  {"accel": Channel(add, rec_with["accel"].fs, "m/s^2", "acceleration"),
+                   "tacho": rec_with["tacho"], **({"pressure_1": rec_with["pressure_1"]}
+                                                  if "pressure_1" in rec_with else {})})
+    a = align(r, spec)
+    b = int(np.argmin([abs(math.log(eff["frequency_hz"] / math.sqrt(lo * hi))) for lo, hi in a.bands_hz]))
+    prof = a.mean_energy[b]
+    k = int(np.argmax(prof))
+    w = a.window_edges_deg[1] - a.window_edges_deg[0]
+    lo = hi = k
+    nw = prof.size
+    while prof[(lo - 1) % nw] >= 0.25 * prof[k] and hi - lo < nw - 1:
+        lo -= 1
+    while prof[(hi + 1) % nw] >= 0.25 * prof[k] and hi - lo < nw - 1:
+        hi += 1
+    return lo * w, (hi + 1) * w
+
+
+def circular_iou(a, b, period=720.0) -> float:
+    grid = np.arange(0, period, 0.5) + 0.25
+
+    def inside(iv):
+        lo, hi = iv
+        return ((grid - lo) % period) < (hi - lo) if hi - lo < period else np.ones_like(grid, bool)
+    A, B = inside(a), inside(b)
+    u = np.sum(A | B)
+    return float(np.sum(A & B) / u) if u else 0.0
+
+
+def make_recordings(i, seed, ops, workdir: Path, args):
+    """Simulate the truth model at ``ops``; returns (paths, truth dict)."""
+    from pistonslap.engine_model import default_engine
+    from pistonslap.engine_model.simulate import simulate
+    from pistonslap.explain.features import FeatureSpec, align
+    from pistonslap.explain.library import library_by_name
+    from pistonslap.explain.simulator import _block
+    from pistonslap.recording import Channel
+    kind, name, values, rng = trial_plan(i, seed)
+    eng = default_engine()
+    truth = {"kind": kind, "effect": name or "none", "values": values}
+    nuis = {"noise_rel": float(rng.uniform(0.02, 0.06)), "gain": float(rng.uniform(0.8, 1.25)),
+            "tacho_jitter_s": float(rng.uniform(2e-6, 1e-5)), "cov": 0.01,
+            "block_modulus_factor": float(1.0 + rng.choice([-1, 1]) * rng.uniform(0.01, 0.03))}
+    truth["nuisances"] = nuis
+    truth_eng = eng.with_overrides({"combustion.cov_peak_pressure": nuis["cov"]})
+    filt = None
+    if kind == "library":
+        cand = library_by_name([name], eng)[0]
+        if cand.kind == "model":
+            truth_eng = cand.apply(truth_eng, values)
+        else:
+            filt = (cand, values)
+    block = _truth_block(args.block, nuis["block_modulus_factor"]) if args.block else None
+    paths = []
+    spec = FeatureSpec()
+    windows = []
+    for j, (spd, load) in enumerate(ops):
+        kw = dict(cycles=args.rec_cycles, warmup_cycles=1, fs=25600.0, seed=int(rng.integers(1 << 30)))
+        if block is not None:
+            kw["block"] = block
+        rec = simulate(truth_eng, spd, load, **kw)
+        keep = {k: v for k, v in rec.channels.items() if k in ("accel", "tacho", "pressure_1")}
+        rec.channels = keep
+        if filt is not None:
+            rec = filt[0].transform(rec, filt[1])
+        if kind == "out_of_library":
+            from pistonslap.signal.envelope import bandpass
+            f = values["frequency_hz"]
+            ref = float(np.std(bandpass(rec["accel"].data, 25600.0, (f / 1.5, min(f * 1.5, 11000.0)))))
+            add = _add_impact(rec, values, ref)
+            windows.append(truth_window(rec, add, values, spec))
+        a = rec["accel"]
+        x = a.data * nuis["gain"]
+        x = x + rng.normal(0.0, nuis["noise_rel"] * np.std(x), x.size)
+        rec.channels["accel"] = Channel(x, a.fs, a.unit, a.quantity, a.cylinder, a.location)
+        _jitter_tacho(rec, rng, nuis["tacho_jitter_s"])
+        rec.source = "measurement"
+        rec.truth = {"benchmark": json.loads(json.dumps(truth))}
+        p = workdir / f"op{j}_{int(spd)}rpm_{int(load)}Nm.h5"
+        rec.write(p)
+        paths.append(p)
+    if windows:
+        truth["window_deg"] = windows[len(windows) // 2]
+        truth["windows_deg"] = windows
+    return paths, truth
+
+
+_TRUTH_BLOCKS: dict = {}
+
+
+def _truth_block(spec, factor):
+    """A block whose Young's modulus differs by ``factor`` from the model's (needs fe_block)."""
+    key = (spec, round(factor, 4))
+    if key not in _TRUTH_BLOCKS:
+        from pistonslap import fe_block
+        from pistonslap.config import replace_path
+        from pistonslap.fe_block.config import load_block_config
+        cfg = load_block_config(spec)
+        cfg = replace_path(cfg, "material.youngs_modulus", cfg.material.youngs_modulus * factor)
+        builder = getattr(fe_block, "build_block", None) or getattr(fe_block, "FlexibleBlock")
+        _TRUTH_BLOCKS[key] = builder(cfg)
+    return _TRUTH_BLOCKS[key]
+
+
+def score(truth: dict, rep: dict) -> dict:
+    kind = truth["kind"]
+    found = rep["found"]
+    first = found[0]["physics"] if found else None
+    res = rep["residual"]
+    hb, ha = res.get("held_out_before"), res.get("held_out_after")
+    red = (1 - ha / hb) if hb else None
+    exb = max(hb - 1.0, 1e-9) if hb else None
+    red_excess = (1 - max(ha - 1.0, 0.0) / exb) if hb else None
+    out = {"kind": kind, "effect": truth["effect"], "first": first or ("unexplained" if rep["unexplained"]
+                                                                        else "nothing"),
+           "found": [f["physics"] for f in found], "held_out_reduction": red,
+           "held_out_excess_reduction": red_excess, "verdict": rep["verdict"]}
+    if kind == "library":
+        out["right_first"] = first == truth["effect"]
+        kp = KEY_PARAM[truth["effect"]]
+        tv = truth["values"][kp]
+        if first == truth["effect"]:
+            fv = found[0]["parameters"][kp]["value"]
+            out["true_value"], out["fitted_value"] = tv, fv
+            if truth["effect"] == "ignition_timing":
+                out["param_ok"] = abs(fv - tv) <= 1.0
+            else:
+                out["param_ok"] = abs(fv - tv) <= 0.1 * abs(tv)
+        else:
+            out["param_ok"] = False
+    elif kind == "null":
+        out["false_positive"] = bool(found)
+    else:
+        tw = truth["window_deg"]
+        ious = [circular_iou(tuple(u["crank_deg"]), tw) for u in rep["unexplained"]]
+        out["true_window"] = tw
+        out["iou"] = max(ious) if ious else 0.0
+        out["unexplained_ok"] = bool(ious) and max(ious) >= 0.5
+    return out
+
+
+def run_trial(i, args, out: Path):
+    from pistonslap.engine_model import default_engine
+    from pistonslap.explain import pipeline
+    from pistonslap.explain.selector import SelectorSettings
+    from pistonslap.explain.simulator import SimSettings
+    from pistonslap.recording import Recording
+    tdir = out / "trials"
+    tdir.mkdir(parents=True, exist_ok=True)
+    fn = tdir / f"trial_{i:03d}.json"
+    if fn.exists():
+        return json.loads(fn.read_text())
+    t0 = time.perf_counter()
+    work = out / "work" / f"trial_{i:03d}"
+    work.mkdir(parents=True, exist_ok=True)
+    ops = DEFAULT_OPS if args.ops == 3 else tuple((s, l) for s in (1500.0, 2000.0, 3000.0)
+                                                  for l in (50.0, 80.0, 110.0))
+    paths, truth = make_recordings(i, args.seed, ops, work, args)
+    t_rec = time.perf_counter() - t0
+    recs = [Recording.read(p) for p in paths]          # blinded: /truth is not read
+    st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block),
+                                  selector=SelectorSettings(max_terms=2),
+                                  workers=args.workers, cache_dir=str(out / "sim_cache"))
+    t1 = time.perf_counter()
+    rep = pipeline.explain(default_engine(), recs, work / "explain", st,
+                           progress=(lambda m: print(f"    {m}", flush=True)) if args.verbose else None)
+    t_exp = time.perf_counter() - t1
+    s = score(truth, rep)
+    s.update({"trial": i, "truth": truth, "seconds_recordings": t_rec, "seconds_explain": t_exp,
+              "timing": rep["timing_s"]})
+    fd, tmp = tempfile.mkstemp(dir=tdir, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(s, fh, indent=1, default=str)
+    os.replace(tmp, fn)
+    return s
+
+
+def summarize(rows: list[dict]) -> str:
+    lines = []
+    lib = [r for r in rows if r["kind"] == "library"]
+    nul = [r for r in rows if r["kind"] == "null"]
+    oot = [r for r in rows if r["kind"] == "out_of_library"]
+    lines.append(f"trials: {len(rows)} (library {len(lib)}, null {len(nul)}, out-of-library {len(oot)})")
+    # confusion table: truth -> first named
+    truths = sorted({r["effect"] for r in rows})
+    preds = sorted({r["first"] for r in rows})
+    w = max([len(t) for t in truths + preds] + [8])
+    lines.append("confusion (rows: truth, columns: first named)")
+    lines.append(" " * (w + 1) + " ".join(p[:w].rjust(w) for p in preds))
+    for t in truths:
+        cnt = [sum(1 for r in rows if r["effect"] == t and r["first"] == p) for p in preds]
+        lines.append(t.ljust(w + 1) + " ".join(str(c).rjust(w) for c in cnt))
+
+    def frac(xs):
+        xs = [bool(x) for x in xs]
+        return f"{np.mean(xs):.0%} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 trials)"
+    red = [r["held_out_reduction"] for r in lib if r.get("held_out_reduction") is not None]
+    rex = [r["held_out_excess_reduction"] for r in lib if r.get("held_out_excess_reduction") is not None]
+    lines.append(f"right physics named first: {frac([r['right_first'] for r in lib])}   target >= 90%")
+    lines.append(f"parameter within 10% (timing 1 deg): {frac([r['param_ok'] for r in lib])}   target (of library trials)")
+    lines.append(f"held-out residual down >= 50%: {frac([x >= 0.5 for x in red])}; median reduction "
+                 f"{np.median(red) if red else float('nan'):.0%} (of mean z^2), "
+                 f"{np.median(rex) if rex else float('nan'):.0%} (of the excess over 1)   target >= 50%")
+    lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
+    lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
+    te = [r["seconds_explain"] for r in rows]
+    lines.append(f"explain time per trial: median {np.median(te):.0f} s (machine shared, loaded)")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--first", type=int, default=0, help="index of the first trial")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--out", default="benchmarks/out/explain")
+    ap.add_argument("--ops", type=int, choices=(3, 9), default=3, help="operating points per trial")
+    ap.add_argument("--cycles", type=int, default=2, help="engine cycles per explain simulation")
+    ap.add_argument("--rec-cycles", type=int, default=6, help="engine cycles per truth recording")
+    ap.add_argument("--block", default=None, help="block YAML/name (flexible block)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--summary", action="store_true", help="only summarise finished trials")
+    ap.add_argument("--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    rows = []
+    for i in range(args.first, args.first + args.trials):
+        fn = out / "trials" / f"trial_{i:03d}.json"
+        if args.summary:
+            if fn.exists():
+                rows.append(json.loads(fn.read_text()))
+            continue
+        kind, name, values, _ = trial_plan(i, args.seed)
+        print(f"trial {i}: running ({'cached' if fn.exists() else 'new'})", flush=True)
+        r = run_trial(i, args, out)
+        print(f"trial {i}: truth {r['effect']} -> first {r['first']} ({r['verdict']}); "
+              f"explain {r['seconds_explain']:.0f} s", flush=True)
+        rows.append(r)
+    if rows:
+        print(summarize(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

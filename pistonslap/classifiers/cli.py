@@ -1,0 +1,82 @@
+"""``pistonslap diagnose``: run a saved three-stage model on recordings."""
+from __future__ import annotations
+
+import json
+import sys
+
+from ..config import PistonslapError
+
+
+def _speed_note(pipe, speed_rpm):
+    used = float(pipe.rater_.model_speed_rpm(speed_rpm)[0])
+    if abs(used - speed_rpm) > 0.1 * used:
+        return (f"severity rated with the {used:g} rpm model, the nearest trained speed to "
+                f"{speed_rpm:g} rpm")
+    return None
+
+
+def diagnose_file(pipe, path):
+    """Diagnose one recording file with a loaded :class:`DiagnosisPipeline`.
+
+    Features are made with the model's stored ``signal_settings`` so they
+    match training. Only :meth:`Recording.read` is used, which never loads
+    ``/truth``.
+
+    Parameters
+    ----------
+    pipe : DiagnosisPipeline
+    path : str
+
+    Returns
+    -------
+    result : dict
+        ``{"recording", "slap", "p_slap", "cylinder", "severity", "clearance_ratio"}``.
+    notes : list of str
+        Warnings from the signal chain and the severity-model choice.
+    """
+    from ..recording import Recording
+    from ..signal import envelope_features
+
+    rec = Recording.read(path)
+    feats = envelope_features(rec, **(pipe.signal_settings or {}))
+    d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
+    notes = list(feats.notes)
+    if d["slap"]:
+        note = _speed_note(pipe, rec.speed_rpm)
+        if note:
+            notes.append(note)
+    return {"recording": str(path), **d}, notes
+
+
+def _diagnose(args) -> int:
+    from .diagnosis import DiagnosisPipeline
+
+    pipe = DiagnosisPipeline.load(args.model)
+    failed = 0
+    for path in args.files:
+        try:
+            result, notes = diagnose_file(pipe, path)
+        except PistonslapError as e:
+            if len(args.files) == 1:
+                raise
+            print(f"pistonslap diagnose: {path}: error: {e}", file=sys.stderr)
+            failed += 1
+            continue
+        for n in notes:
+            print(f"pistonslap diagnose: {path}: note: {n}", file=sys.stderr)
+        print(json.dumps(result), flush=True)
+    return 2 if failed else 0
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "diagnose", help="detect, locate and rate piston slap in recordings with a saved model",
+        description="Print one JSON object per recording: {recording, slap, p_slap, cylinder, "
+                    "severity, clearance_ratio}; cylinder/severity/clearance_ratio are null "
+                    "when no slap is detected. Severity is on the seed's scale (0.5 = 3x, "
+                    "1.0 = 6x normal clearance); clearance_ratio = 6 x severity. Never reads "
+                    "/truth.")
+    p.add_argument("--model", required=True, metavar="DIR",
+                   help="model folder written by DiagnosisPipeline.save")
+    p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings (pistonslap HDF5)")
+    p.set_defaults(func=_diagnose)

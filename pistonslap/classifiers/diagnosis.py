@@ -1,0 +1,377 @@
+"""The three-stage diagnosis: detect (MLP1), locate (PNN), rate (MLP2s).
+
+A :class:`DiagnosisPipeline` holds the three fitted stages, which harmonics
+feed each stage, the detection threshold and the signal-chain settings the
+features were made with (so a saved model diagnoses recordings with the
+same band and resolution it was trained on).
+
+Saved models are a folder with two files:
+
+``model.json``
+    format name and version, harmonics, threshold, signal settings, each
+    stage's class, parameters and array shapes, and the SHA-256 of
+``weights.npz``
+    every fitted array (plain numpy, no pickle).
+
+Both are written to temporary files and renamed into place, weights first;
+the checksum ties the pair together, so a folder caught half-written or
+mixed from two saves is refused on loading rather than silently used.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from sklearn.base import BaseEstimator, clone
+from sklearn.utils.validation import check_is_fitted
+
+from ..config import PistonslapError
+from .detection import DetectionMLP
+from .pnn import PNN
+from .severity import SeverityMLP, clearance_ratio_from_severity
+
+#: Amplitude harmonics the seed's GA chose, in the seed's rank order.
+SEED_AMPLITUDE_HARMONICS = (14, 21, 23, 19, 1, 13, 25, 27, 6, 16)
+#: Phase harmonics the seed chose for the PNN (2nd, plus the odd 3rd, 5th, 7th).
+SEED_PHASE_HARMONICS = (2, 3, 5, 7)
+
+MODEL_FORMAT = "pistonslap.diagnosis"
+MODEL_VERSION = 1
+_STAGE_CLASSES = {"DetectionMLP": DetectionMLP, "PNN": PNN, "SeverityMLP": SeverityMLP}
+_STAGES = ("detector", "locator", "rater")
+
+
+class ModelError(PistonslapError):
+    """A saved model folder is missing, incomplete, corrupt or of another format."""
+
+
+def _harmonic_index(name, harmonics, n_harmonics):
+    h = np.asarray(harmonics)
+    if h.ndim != 1 or h.size == 0 or not np.issubdtype(h.dtype, np.integer):
+        raise ValueError(f"{name}: got {harmonics!r}; allowed: a non-empty list of harmonic "
+                         "numbers (ints, 1-based)")
+    if h.min() < 1 or h.max() > n_harmonics:
+        raise ValueError(f"{name}: got {h.tolist()}; allowed: harmonic numbers 1..{n_harmonics}")
+    if np.unique(h).size != h.size:
+        raise ValueError(f"{name}: got {h.tolist()}; allowed: no repeated harmonic")
+    return h - 1
+
+
+def _jsonable(v):
+    if isinstance(v, (tuple, list)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def _atomic_write(path: Path, data: bytes):
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class DiagnosisPipeline(BaseEstimator):
+    """Detect, then locate, then rate piston slap from envelope harmonics.
+
+    Parameters
+    ----------
+    detector : DetectionMLP, optional
+        Template of stage 1 (default ``DetectionMLP()``); cloned by ``fit``.
+    locator : PNN, optional
+        Template of stage 2 (default ``PNN()``).
+    rater : SeverityMLP, optional
+        Template of stage 3 (default ``SeverityMLP(by_cylinder=True)``: one
+        model per speed and cylinder, the located cylinder picking it).
+    amplitude_harmonics : sequence of int, default=SEED_AMPLITUDE_HARMONICS
+        1-based harmonic numbers whose amplitudes feed the detector.
+    severity_harmonics : sequence of int or None, default=None
+        Amplitude harmonics for the severity MLPs; None = ``amplitude_harmonics``
+        (as the seed).
+    phase_harmonics : sequence of int, default=SEED_PHASE_HARMONICS
+        Harmonics whose phases (degrees) feed the PNN.
+    threshold : float, default=0.5
+        Slap when the detector output ``p_slap >= threshold``.
+    signal_settings : dict or None
+        Keyword arguments of :func:`pistonslap.signal.envelope_features` the
+        training features were made with (e.g. ``{"band_hz": [400, 3200],
+        "n_harmonics": 40}``); stored with the model and used by
+        ``pistonslap diagnose``. Must be JSON-serialisable.
+
+    Attributes
+    ----------
+    detector_, locator_, rater_ : fitted stages
+    n_harmonics_ : int
+        Number of harmonic columns the inputs must have.
+    """
+
+    def __init__(self, detector=None, locator=None, rater=None,
+                 amplitude_harmonics=SEED_AMPLITUDE_HARMONICS, severity_harmonics=None,
+                 phase_harmonics=SEED_PHASE_HARMONICS, threshold=0.5, signal_settings=None):
+        self.detector = detector
+        self.locator = locator
+        self.rater = rater
+        self.amplitude_harmonics = amplitude_harmonics
+        self.severity_harmonics = severity_harmonics
+        self.phase_harmonics = phase_harmonics
+        self.threshold = threshold
+        self.signal_settings = signal_settings
+
+    # ------------------------------------------------------------- helpers
+    def _indices(self, n_harmonics):
+        amp = _harmonic_index("amplitude_harmonics", self.amplitude_harmonics, n_harmonics)
+        sev = amp if self.severity_harmonics is None else _harmonic_index(
+            "severity_harmonics", self.severity_harmonics, n_harmonics)
+        ph = _harmonic_index("phase_harmonics", self.phase_harmonics, n_harmonics)
+        return amp, sev, ph
+
+    def _inputs(self, amplitudes, phases_deg, speed_rpm, load_Nm, *, fitted=True):
+        A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+        P = np.atleast_2d(np.asarray(phases_deg, dtype=float))
+        if A.ndim != 2 or P.shape != A.shape:
+            raise ValueError(f"amplitudes/phases_deg: got shapes {A.shape} and {P.shape}; "
+                             "allowed: two equal (n, n_harmonics) arrays")
+        if fitted and A.shape[1] != self.n_harmonics_:
+            raise ValueError(f"amplitudes: got {A.shape[1]} harmonics; allowed: "
+                             f"{self.n_harmonics_} (as trained)")
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(P))):
+            raise ValueError("amplitudes/phases_deg: allowed: finite values only")
+        n = A.shape[0]
+        speed = np.broadcast_to(np.asarray(speed_rpm, dtype=float).ravel()
+                                if np.ndim(speed_rpm) else float(speed_rpm), (n,))
+        load = np.broadcast_to(np.asarray(load_Nm, dtype=float).ravel()
+                               if np.ndim(load_Nm) else float(load_Nm), (n,))
+        return A, P, np.array(speed), np.array(load)
+
+    # ----------------------------------------------------------------- fit
+    def fit(self, amplitudes, phases_deg, y_slap, y_cylinder, y_severity, speed_rpm, load_Nm):
+        """Train the three stages.
+
+        Stage 1 trains on every row; stages 2 and 3 on the slap rows only
+        (``y_cylinder`` and ``y_severity`` of normal rows are ignored).
+
+        Parameters
+        ----------
+        amplitudes, phases_deg : array-like, shape (n, n_harmonics)
+            Envelope harmonic amplitudes and phases (degrees), harmonic k in
+            column k-1 (``EnvelopeFeatures.amplitude`` / ``.phase_deg`` rows).
+        y_slap : array-like of int, shape (n,)
+            1 = slap, 0 = normal.
+        y_cylinder : array-like of int, shape (n,)
+            Slapping cylinder 1..4 of slap rows.
+        y_severity : array-like of float, shape (n,)
+            Severity of slap rows (0.5 for 3x, 1.0 for 6x).
+        speed_rpm, load_Nm : float or array-like, shape (n,)
+
+        Returns
+        -------
+        self
+        """
+        A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm, fitted=False)
+        amp, sev, ph = self._indices(A.shape[1])
+        y_slap = np.asarray(y_slap).astype(int).ravel()
+        y_cyl = np.asarray(y_cylinder).ravel()
+        y_sev = np.asarray(y_severity, dtype=float).ravel()
+        for name, v in (("y_slap", y_slap), ("y_cylinder", y_cyl), ("y_severity", y_sev)):
+            if v.size != A.shape[0]:
+                raise ValueError(f"{name}: got {v.size} values; allowed: one per row ({A.shape[0]})")
+        if not np.isin(y_slap, (0, 1)).all():
+            raise ValueError("y_slap: allowed: 0 (normal) and 1 (slap) only")
+        if not (0 < float(self.threshold) < 1):
+            raise ValueError(f"threshold: got {self.threshold!r}; allowed: > 0 and < 1")
+        if self.signal_settings is not None:
+            json.dumps(_jsonable(self.signal_settings))  # fail now, not at save
+        s = y_slap == 1
+        self.detector_ = clone(self.detector) if self.detector is not None else DetectionMLP()
+        self.locator_ = clone(self.locator) if self.locator is not None else PNN()
+        self.rater_ = clone(self.rater) if self.rater is not None else SeverityMLP(by_cylinder=True)
+        for stage, cls in zip(_STAGES, (DetectionMLP, PNN, SeverityMLP)):
+            if type(getattr(self, stage + "_")) is not cls:
+                raise TypeError(f"{stage}: must be a {cls.__name__} (saving stores its arrays)")
+        self.detector_.fit(A[:, amp], y_slap)
+        self.locator_.fit(P[s][:, ph], y_cyl[s].astype(int))
+        self.rater_.fit(A[s][:, sev], y_sev[s], speed_rpm=speed[s], load_Nm=load[s],
+                        cylinder=y_cyl[s].astype(int))
+        self.n_harmonics_ = int(A.shape[1])
+        return self
+
+    # ------------------------------------------------------------- stages
+    def detect(self, amplitudes):
+        """Stage 1 output ``p_slap`` per row, shape (n,)."""
+        check_is_fitted(self, "detector_")
+        A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+        amp, _, _ = self._indices(self.n_harmonics_)
+        return self.detector_.predict_proba(A[:, amp])[:, 1]
+
+    def locate(self, phases_deg):
+        """Stage 2 cylinder per row (whether or not it was detected), shape (n,)."""
+        check_is_fitted(self, "locator_")
+        P = np.atleast_2d(np.asarray(phases_deg, dtype=float))
+        _, _, ph = self._indices(self.n_harmonics_)
+        return self.locator_.predict(P[:, ph]).astype(int)
+
+    def rate(self, amplitudes, speed_rpm, load_Nm, cylinder=None):
+        """Stage 3 severity per row (seed scale), shape (n,).
+
+        ``cylinder`` picks the model when the rater is per cylinder; None
+        uses the located cylinder (needs phases: use :meth:`stages`).
+        """
+        check_is_fitted(self, "rater_")
+        A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+        _, sev, _ = self._indices(self.n_harmonics_)
+        return self.rater_.predict(A[:, sev], speed_rpm=speed_rpm, load_Nm=load_Nm,
+                                   cylinder=cylinder)
+
+    def stages(self, amplitudes, phases_deg, speed_rpm, load_Nm):
+        """All three stage outputs for every row, ignoring the detection gate.
+
+        For reports (e.g. locating every slap case even if stage 1 missed it).
+
+        Returns
+        -------
+        dict of ndarray, each shape (n,)
+            ``p_slap``, ``slap`` (bool), ``cylinder`` (int), ``severity``,
+            ``clearance_ratio``, ``severity_model_rpm`` (trained speed used).
+        """
+        check_is_fitted(self, "detector_")
+        A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
+        p = self.detect(A)
+        cyl = self.locate(P)
+        sev = self.rate(A, speed, load, cyl)
+        return {"p_slap": p, "slap": p >= self.threshold, "cylinder": cyl, "severity": sev,
+                "clearance_ratio": clearance_ratio_from_severity(sev),
+                "severity_model_rpm": self.rater_.model_speed_rpm(speed)}
+
+    def diagnose(self, amplitudes, phases_deg, speed_rpm, load_Nm):
+        """Diagnose each row: cylinder and severity only where slap is detected.
+
+        Parameters
+        ----------
+        amplitudes, phases_deg : array-like, shape (n, n_harmonics) or (n_harmonics,)
+        speed_rpm, load_Nm : float or array-like, shape (n,)
+
+        Returns
+        -------
+        list of dict
+            ``{"slap": bool, "p_slap": float, "cylinder": int | None,
+            "severity": float | None, "clearance_ratio": float | None}``.
+        """
+        st = self.stages(amplitudes, phases_deg, speed_rpm, load_Nm)
+        out = []
+        for i in range(st["p_slap"].size):
+            slap = bool(st["slap"][i])
+            out.append({"slap": slap, "p_slap": float(st["p_slap"][i]),
+                        "cylinder": int(st["cylinder"][i]) if slap else None,
+                        "severity": float(st["severity"][i]) if slap else None,
+                        "clearance_ratio": float(st["clearance_ratio"][i]) if slap else None})
+        return out
+
+    # --------------------------------------------------------- save / load
+    def save(self, directory):
+        """Write ``model.json`` and ``weights.npz`` into ``directory`` (created if needed).
+
+        Returns
+        -------
+        pathlib.Path
+            The directory.
+        """
+        check_is_fitted(self, "detector_")
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        arrays, stages = {}, {}
+        for stage in _STAGES:
+            est = getattr(self, stage + "_")
+            meta, arr = est._export_state()
+            stages[stage] = {"class": type(est).__name__,
+                             "params": _jsonable(est.get_params(deep=False)), "state": meta}
+            for k, v in arr.items():
+                arrays[f"{stage}:{k}"] = np.asarray(v)
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        blob = buf.getvalue()
+        meta = {"format": MODEL_FORMAT, "version": MODEL_VERSION,
+                "n_harmonics": self.n_harmonics_,
+                "amplitude_harmonics": _jsonable(self.amplitude_harmonics),
+                "severity_harmonics": _jsonable(self.severity_harmonics),
+                "phase_harmonics": _jsonable(self.phase_harmonics),
+                "threshold": float(self.threshold),
+                "signal_settings": _jsonable(self.signal_settings),
+                "stages": stages,
+                "weights_sha256": hashlib.sha256(blob).hexdigest()}
+        text = json.dumps(meta, indent=1).encode()
+        _atomic_write(d / "weights.npz", blob)
+        _atomic_write(d / "model.json", text)
+        return d
+
+    @classmethod
+    def load(cls, directory):
+        """Load a folder written by :meth:`save`.
+
+        Raises
+        ------
+        ModelError
+            Folder or files missing, unreadable, of another format/version,
+            or weights not matching their checksum.
+        """
+        d = Path(directory)
+        where = str(d)
+        if not d.is_dir():
+            raise ModelError(f"{where}: no such model folder")
+        mj, wz = d / "model.json", d / "weights.npz"
+        for f in (mj, wz):
+            if not f.is_file():
+                raise ModelError(f"{where}: {f.name} is missing (not a saved pistonslap model?)")
+        try:
+            meta = json.loads(mj.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ModelError(f"{where}: model.json is not valid JSON ({e})") from None
+        if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
+            raise ModelError(f"{where}: model.json format = "
+                             f"{meta.get('format') if isinstance(meta, dict) else meta!r}; "
+                             f"allowed: {MODEL_FORMAT!r}")
+        if meta.get("version") != MODEL_VERSION:
+            raise ModelError(f"{where}: model version {meta.get('version')!r}; allowed: {MODEL_VERSION}")
+        blob = wz.read_bytes()
+        if hashlib.sha256(blob).hexdigest() != meta.get("weights_sha256"):
+            raise ModelError(f"{where}: weights.npz does not match model.json (corrupt, or "
+                             "from another save); save the model again")
+        try:
+            with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            sev = meta["severity_harmonics"]
+            pipe = cls(amplitude_harmonics=tuple(meta["amplitude_harmonics"]),
+                       severity_harmonics=None if sev is None else tuple(sev),
+                       phase_harmonics=tuple(meta["phase_harmonics"]),
+                       threshold=float(meta["threshold"]),
+                       signal_settings=meta["signal_settings"])
+            for stage in _STAGES:
+                info = meta["stages"][stage]
+                Est = _STAGE_CLASSES[info["class"]]
+                params = {k: tuple(v) if isinstance(v, list) else v
+                          for k, v in info["params"].items()}
+                est = Est(**params)
+                prefix = stage + ":"
+                est._import_state(info["state"], {k[len(prefix):]: v for k, v in arrays.items()
+                                                  if k.startswith(prefix)})
+                setattr(pipe, stage, clone(est))
+                setattr(pipe, stage + "_", est)
+            pipe.n_harmonics_ = int(meta["n_harmonics"])
+        except (KeyError, TypeError, ValueError, OSError) as e:
+            raise ModelError(f"{where}: model files are incomplete or corrupt ({type(e).__name__}: "
+                             f"{e})") from None
+        return pipe

@@ -1,0 +1,474 @@
+"""The Exudyn crank train: crankshaft + flywheel, con rods, pistons with secondary motion, skirt forces.
+
+Planar (x-y) rigid bodies per cylinder; all cylinders share the crank body,
+their throws set by the firing order. The planar mechanisms overlap in the
+x-y plane (they never touch each other); the block's patch markers carry
+each cylinder's real z, and only x components of the skirt connectors are
+used, so the forces reach the block at their real points.
+
+Bodies and joints (per cylinder i):
+
+* crank (one body, 3 coords; x, y held by coordinate constraints): rotation
+  prescribed at constant speed (``ObjectConnectorCoordinate`` at velocity
+  level) or driven: crank + flywheel inertia, gas torque, and a dynamometer
+  torque ``-(load + friction) - K (w - w0)``.
+* con rod: 2D rigid body, revolute joints at the crank pin and piston pin.
+* piston: 2D rigid body at its centre of gravity with lateral translation x,
+  axial y and tilt phi about z; the pin sits ``pin_offset`` towards +x.
+  Optional pin friction: a regularised Coulomb torque between rod and piston
+  rotations, ``mu r_pin |F_pin|`` with the pin force of the previous step.
+* four skirt points (top/bottom x major/minor), each an
+  ``ObjectConnectorCartesianSpringDamper`` to the block's patch marker with the
+  force law of :mod:`.forces` (compiled symbolic or plain Python).
+* gas force ``(p - p_crankcase) A`` on the crown centre, updated every step
+  from the pressure trace at the crank angle of the step's end.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import ConfigError, check_choice, check_positive, check_range
+from .forces import (ForceLawParams, SkirtPoint, python_connector_function, python_piston_force_function,
+                     skirt_force, symbolic_connector_function, symbolic_piston_force_function)
+from .kinematics import skirt_heights_at_tdc, slider_state
+
+PATCH_POINTS = ("top_major", "bottom_major", "top_minor", "bottom_minor")
+CRANKCASE_PRESSURE_PA = 1.0e5   #: Pa, pressure under the piston
+#: rad/s, relative rotation rate over which the pin's Coulomb friction is regularised
+PIN_FRICTION_OMEGA_EPS = 0.5
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """How the Exudyn model is built (the engine's physics lives in :class:`Engine`).
+
+    force_law : "symbolic" (compiled Exudyn symbolic user function) or "python"
+    secondary_motion : False locks piston lateral motion and tilt (Eq. 1 check)
+    rod : "real" (rod mass and inertia as given) or "lumped" (seed's Eq. 1
+        assumption: 1/3 of the rod mass on the piston, the rest on the crank pin,
+        rod body itself nearly massless)
+    cylinders : subset of cylinders to model (1-based); None = all
+    speed_mode : None = ``engine.crank.speed_mode``; "prescribed" or "driven"
+    skirt_elements : "connectors" (one CartesianSpringDamper per skirt point to the
+        block's patch marker; needed for a flexible block), "per_piston" (one
+        ObjectGenericODE2 per piston with the same 4-point law; rigid block
+        only, ~2x faster), "auto" = per_piston for a rigid block
+    newton_relative_tolerance, newton_contractivity : modified-Newton settings
+        (a Jacobian update is forced when an iteration contracts the residual
+        less than ``newton_contractivity``; see the benchmark for the costs)
+    spectral_radius : generalized-alpha spectral radius
+    """
+    force_law: str = "symbolic"
+    secondary_motion: bool = True
+    rod: str = "real"
+    cylinders: tuple[int, ...] | None = None
+    speed_mode: str | None = None
+    skirt_elements: str = "auto"
+    newton_relative_tolerance: float = 1e-5
+    newton_contractivity: float = 0.02
+    spectral_radius: float = 0.9
+
+    def __post_init__(self):
+        check_choice("force_law", self.force_law, ("symbolic", "python"))
+        check_choice("rod", self.rod, ("real", "lumped"))
+        if self.speed_mode is not None:
+            check_choice("speed_mode", self.speed_mode, ("prescribed", "driven"))
+        check_choice("skirt_elements", self.skirt_elements, ("auto", "connectors", "per_piston"))
+        check_positive("newton_relative_tolerance", self.newton_relative_tolerance)
+        check_range("newton_contractivity", self.newton_contractivity, 0, 1, lo_open=True, hi_open=True)
+
+
+@dataclass
+class RawResult:
+    """Solver-rate results (one sample per step, at the step's end).
+
+    All arrays have shape (n,) unless noted; dict keys are cylinder numbers or
+    (cylinder, point) with point in :data:`PATCH_POINTS`.
+    """
+    t: np.ndarray                       #: s
+    crank_deg: np.ndarray               #: deg, cylinder-1 crank angle, unwrapped (0 = firing TDC)
+    crank_speed: np.ndarray             #: rad/s
+    cylinders: tuple[int, ...]
+    piston_x: dict                      #: m, lateral displacement of the piston axis at pin height
+    piston_y: dict                      #: m, pin height above the crank axis
+    piston_tilt: dict                   #: rad, positive counter-clockwise about +z
+    side_thrust: dict                   #: N, lateral force of the rod on the piston, +x = major
+    gas_force: dict                     #: N
+    gap: dict                           #: m, skirt point to wall (negative = overlap)
+    gap_rate: dict                      #: m/s
+    film: dict                          #: N, repulsive film force at each point
+    contact: dict                       #: N, repulsive Hertz force at each point
+    step_s: float
+    wall_s: float                       #: wall seconds spent in the solver
+    accelerations: dict = field(default_factory=dict)   #: name -> (m,) m/s^2 at accel_period_s
+    accel_period_s: float | None = None
+    solver_stats: dict = field(default_factory=dict)
+
+    def liner_force(self, cyl: int) -> np.ndarray:
+        """N, net lateral force of the piston on liner ``cyl`` (+x = towards the major side)."""
+        tot = 0.0
+        for pt in PATCH_POINTS:
+            f = self.film[(cyl, pt)] + self.contact[(cyl, pt)]
+            tot = tot + (f if pt.endswith("major") else -f)
+        return tot
+
+    def point_force(self, cyl: int, point: str) -> np.ndarray:
+        return self.film[(cyl, point)] + self.contact[(cyl, point)]
+
+
+class CrankTrainModel:
+    """Build and run the Exudyn model of one operating point.
+
+    Parameters
+    ----------
+    engine : Engine
+    speed_rpm, load_Nm : float
+        Mean speed and brake torque (the latter only loads a driven crank;
+        the pressures already follow it).
+    pressure : object with ``crank_deg`` (m,) over [0, 720) and ``p``
+        (n_cycles, n_cyl, m), absolute Pa, in cylinder-1 crank angle
+        (see :func:`pistonslap.engine_model.pressure.pressures`). Cycle k of
+        the run uses ``p[k % n_cycles]``.
+    block : object with ``add_to_mbs(mbs) -> BlockHandles``; None = rigid
+    step_s : float, solver step (s)
+    options : ModelOptions
+    """
+
+    def __init__(self, engine, speed_rpm: float, load_Nm: float, pressure, *, block=None,
+                 step_s: float, options: ModelOptions = ModelOptions()):
+        import exudyn as exu
+        import exudyn.itemInterface as eii
+        check_positive("speed_rpm", speed_rpm)
+        check_positive("step_s", step_s)
+        self.engine = engine
+        self.speed_rpm = float(speed_rpm)
+        self.load_Nm = float(load_Nm)
+        self.pressure = pressure
+        self.step_s = float(step_s)
+        self.options = options
+        self.omega = self.speed_rpm * math.pi / 30.0
+        cyls = tuple(options.cylinders) if options.cylinders else tuple(range(1, engine.n_cylinders + 1))
+        for c in cyls:
+            if not 1 <= c <= engine.n_cylinders:
+                raise ConfigError("cylinders", list(cyls), f"cylinder numbers 1..{engine.n_cylinders}")
+        self.cylinders = cyls
+        self.speed_mode = options.speed_mode or engine.crank.speed_mode
+        self.law = ForceLawParams.from_engine(engine)
+        self.patch_heights_m = skirt_heights_at_tdc(engine)
+        if block is None:
+            from ..fe_block.interface import RigidBlock
+            block = RigidBlock.from_engine(engine, self.patch_heights_m)
+        self.block = block
+
+        from ..fe_block.interface import RigidBlock
+        elements = options.skirt_elements
+        if elements == "auto":
+            elements = "per_piston" if isinstance(block, RigidBlock) else "connectors"
+        if elements == "per_piston" and not isinstance(block, RigidBlock):
+            raise ConfigError("skirt_elements", elements, "'connectors' for a non-rigid block")
+        self.skirt_elements = elements
+        self._exu, self._eii = exu, eii
+        self.SC = exu.SystemContainer()
+        self.mbs = self.SC.AddSystem()
+        self._keep = []          # symbolic functions must outlive the solve
+        self._build()
+
+    # -- construction ---------------------------------------------------------
+    def _build(self):
+        exu, eii, mbs, eng = self._exu, self._eii, self.mbs, self.engine
+        R, l = eng.crank_radius, eng.conrod.length
+        e = eng.piston.pin_offset
+        w = self.omega
+        rod_mass, rod_inertia, a_cg = eng.conrod.mass, eng.conrod.inertia, eng.conrod.cg_from_big_end
+        piston_mass = eng.piston.total_mass
+        crank_inertia = eng.crank.inertia
+        if self.options.rod == "lumped":
+            # seed's Eq. 1: 1/3 rod on the piston; the rest rotates with the crank pin
+            piston_mass += rod_mass / 3.0
+            crank_inertia += 2.0 / 3.0 * rod_mass * R * R
+            rod_mass, rod_inertia = 1e-6 * rod_mass, 1e-9 * rod_inertia
+
+        self.handles = self.block.add_to_mbs(mbs)
+        nGround = mbs.AddNode(eii.NodePointGround(referenceCoordinates=[0, 0, 0]))
+        mGroundCoord = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nGround, coordinate=0))
+
+        # crank: node at the crank axis, rotation coordinate = cylinder-1 crank angle (rad)
+        nCrank = mbs.AddNode(eii.NodeRigidBody2D(referenceCoordinates=[0, 0, 0],
+                                                 initialVelocities=[0, 0, w]))
+        oCrank = mbs.AddObject(eii.ObjectRigidBody2D(nodeNumber=nCrank, mass=20.0,
+                                                     inertia=crank_inertia))
+        crank_coord = [mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nCrank, coordinate=k))
+                       for k in range(3)]
+        for k in (0, 1):
+            mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, crank_coord[k]]))
+        if self.speed_mode == "prescribed":
+            mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, crank_coord[2]],
+                                                        velocityLevel=True, offset=w))
+        else:
+            # dynamometer: proportional speed governor plus the brake and friction torque
+            nData = mbs.AddNode(eii.NodeGenericData(numberOfDataCoordinates=3,
+                                                    initialCoordinates=[0, 0, 0]))
+            mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
+                markerNumbers=[mGroundCoord, crank_coord[2]], nodeNumber=nData,
+                damping=eng.crank.governor_gain, velocityOffset=w))
+            friction_torque = eng.combustion.fmep_Pa * eng.displacement / (4.0 * math.pi)
+            mbs.AddLoad(eii.LoadCoordinate(markerNumber=crank_coord[2],
+                                           load=-(self.load_Nm + friction_torque)))
+        self.nCrank = nCrank
+
+        symbolic = self.options.force_law == "symbolic"
+        force_uf = None
+        if self.skirt_elements == "connectors":
+            force_uf = (symbolic_connector_function(mbs, self.law) if symbolic
+                        else python_connector_function(self.law))
+            self._keep.append(force_uf)
+
+        self.nPiston, self.oPinJoint, self.lGas, self.connectors = {}, {}, {}, {}
+        self.pin_friction = {}
+        ch = eng.piston.compression_height
+        cg = eng.piston.cg_above_pin
+        for cyl in self.cylinders:
+            tdc = math.radians(eng.firing_tdc_deg(cyl))
+            th0 = -tdc                               # cylinder-local crank angle at t = 0
+            st = slider_state(th0, w, R, l, e)
+            clearance = eng.radial_clearance(cyl)
+            # crank pin on the crank body (local = global at crank angle 0)
+            mCrankPin = mbs.AddMarker(eii.MarkerBodyPosition(
+                bodyNumber=oCrank, localPosition=[R * math.sin(tdc), R * math.cos(tdc), 0.0]))
+            # con rod: local x along big end -> small end, origin at its centre of gravity
+            u = (st.piston_pin - st.crank_pin) / l
+            rod_cg = st.crank_pin + a_cg * u
+            rod_cg_v = st.crank_pin_vel + st.rod_omega * np.array([-(rod_cg - st.crank_pin)[1],
+                                                                  (rod_cg - st.crank_pin)[0]])
+            nRod = mbs.AddNode(eii.NodeRigidBody2D(
+                referenceCoordinates=[rod_cg[0], rod_cg[1], st.rod_angle],
+                initialVelocities=[rod_cg_v[0], rod_cg_v[1], st.rod_omega]))
+            oRod = mbs.AddObject(eii.ObjectRigidBody2D(nodeNumber=nRod, mass=rod_mass,
+                                                       inertia=rod_inertia))
+            mRodBig = mbs.AddMarker(eii.MarkerBodyPosition(bodyNumber=oRod, localPosition=[-a_cg, 0, 0]))
+            mRodSmall = mbs.AddMarker(eii.MarkerBodyPosition(bodyNumber=oRod, localPosition=[l - a_cg, 0, 0]))
+            mbs.AddObject(eii.ObjectJointRevolute2D(markerNumbers=[mCrankPin, mRodBig]))
+            # piston: node at its centre of gravity on the bore axis, cg above the pin
+            y_cg = st.piston_pin[1] + cg
+            nP = mbs.AddNode(eii.NodeRigidBody2D(referenceCoordinates=[0.0, y_cg, 0.0],
+                                                 initialVelocities=[0.0, st.piston_pin_vel[1], 0.0]))
+            oP = mbs.AddObject(eii.ObjectRigidBody2D(nodeNumber=nP, mass=piston_mass,
+                                                     inertia=eng.piston.inertia))
+            mPin = mbs.AddMarker(eii.MarkerBodyPosition(bodyNumber=oP, localPosition=[e, -cg, 0]))
+            oJ = mbs.AddObject(eii.ObjectJointRevolute2D(markerNumbers=[mRodSmall, mPin]))
+            mCrown = mbs.AddMarker(eii.MarkerBodyPosition(bodyNumber=oP, localPosition=[0, ch - cg, 0]))
+            self.lGas[cyl] = mbs.AddLoad(eii.LoadForceVector(markerNumber=mCrown, loadVector=[0, 0, 0]))
+            self.nPiston[cyl], self.oPinJoint[cyl] = nP, oJ
+
+            if not self.options.secondary_motion:
+                for k in (0, 2):
+                    mk = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=k))
+                    mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, mk]))
+            else:
+                r = eng.bore / 2.0 - clearance
+                if self.skirt_elements == "per_piston":
+                    pts = []
+                    for pt in PATCH_POINTS:
+                        side = 1.0 if pt.endswith("major") else -1.0
+                        h = eng.piston.skirt_top_above_pin if pt.startswith("top") else eng.piston.skirt_bottom_above_pin
+                        pts.append(SkirtPoint(side * r, h - cg, side, side * eng.bore / 2.0))
+                    ref = [0.0, y_cg, 0.0]
+                    uf = (symbolic_piston_force_function(mbs, self.law, pts, ref) if symbolic
+                          else python_piston_force_function(self.law, pts, ref))
+                    self._keep.append(uf)
+                    mbs.AddObject(eii.ObjectGenericODE2(nodeNumbers=[nP], forceUserFunction=uf))
+                for pt in (PATCH_POINTS if self.skirt_elements == "connectors" else ()):
+                    side = 1.0 if pt.endswith("major") else -1.0
+                    h = eng.piston.skirt_top_above_pin if pt.startswith("top") else eng.piston.skirt_bottom_above_pin
+                    mSkirt = mbs.AddMarker(eii.MarkerBodyPosition(bodyNumber=oP,
+                                                                  localPosition=[side * r, h - cg, 0]))
+                    mWall, _ = self.handles.patch_marker(cyl, pt)
+                    # order so that displacement x = gap (see forces.py)
+                    markers = [mSkirt, mWall] if side > 0 else [mWall, mSkirt]
+                    self.connectors[(cyl, pt)] = mbs.AddObject(eii.ObjectConnectorCartesianSpringDamper(
+                        markerNumbers=markers, stiffness=[0, 0, 0], damping=[0, 0, 0],
+                        springForceUserFunction=force_uf))
+                if eng.pin.friction_coefficient > 0:
+                    mRodPhi = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nRod, coordinate=2))
+                    mPPhi = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=2))
+                    nData = mbs.AddNode(eii.NodeGenericData(numberOfDataCoordinates=3,
+                                                            initialCoordinates=[0, 0, 0]))
+                    self.pin_friction[cyl] = mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
+                        markerNumbers=[mRodPhi, mPPhi], nodeNumber=nData,
+                        frictionProportionalZone=PIN_FRICTION_OMEGA_EPS, dynamicFrictionForce=0.0))
+
+        self._add_sensors()
+        self._add_prestep()
+        mbs.Assemble()
+
+    def _add_sensors(self):
+        exu, eii, mbs = self._exu, self._eii, self.mbs
+        OVT = exu.OutputVariableType
+        self.sCrank = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nCrank, storeInternal=True,
+                                                   outputVariableType=OVT.Coordinates_t))
+        self.sCrankPos = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nCrank, storeInternal=True,
+                                                      outputVariableType=OVT.Coordinates))
+        self.sPos, self.sVel, self.sPin = {}, {}, {}
+        for cyl in self.cylinders:
+            self.sPos[cyl] = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nPiston[cyl], storeInternal=True,
+                                                          outputVariableType=OVT.Coordinates))
+            self.sVel[cyl] = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nPiston[cyl], storeInternal=True,
+                                                          outputVariableType=OVT.Coordinates_t))
+            self.sPin[cyl] = mbs.AddSensor(eii.SensorObject(objectNumber=self.oPinJoint[cyl], storeInternal=True,
+                                                            outputVariableType=OVT.Force))
+        # a flexible wall moves: record the patch markers so the gaps are exact
+        self.sWall = {}
+        from ..fe_block.interface import RigidBlockHandles
+        if self.options.secondary_motion and not isinstance(self.handles, RigidBlockHandles):
+            for (cyl, pt), _ in self.connectors.items():
+                m, _ref = self.handles.patch_marker(cyl, pt)
+                self.sWall[(cyl, pt)] = (
+                    mbs.AddSensor(eii.SensorMarker(markerNumber=m, storeInternal=True,
+                                                   outputVariableType=OVT.Position)),
+                    mbs.AddSensor(eii.SensorMarker(markerNumber=m, storeInternal=True,
+                                                   outputVariableType=OVT.Velocity)))
+
+    def _gas_force(self, cyl: int, crank_deg):
+        """N, net gas force on the crown at cylinder-1 crank angle(s) ``crank_deg`` (unwrapped)."""
+        p = self.pressure.at(np.atleast_1d(np.asarray(crank_deg, dtype=float)))[..., cyl - 1]
+        return (p - CRANKCASE_PRESSURE_PA) * self.engine.piston_area
+
+    def _add_prestep(self):
+        mbs, h = self.mbs, self.step_s
+        exu = self._exu
+        loads = [(cyl, self.lGas[cyl]) for cyl in self.cylinders]
+        friction = [(cyl, self.pin_friction[cyl], self.oPinJoint[cyl]) for cyl in self.pin_friction]
+        mu_r = self.engine.pin.friction_coefficient * self.engine.pin.pin_radius
+        OVT = exu.OutputVariableType
+        if self.speed_mode == "prescribed":
+            # the crank angle is a function of time: tabulate the gas force at every step's end
+            n_steps_max = None
+            self._table = None
+            w = self.omega
+
+            def table_for(n):
+                t_end = (np.arange(n) + 1) * h
+                return np.stack([self._gas_force(c, np.degrees(w * t_end)) for c in self.cylinders], 1)
+            self._table_for = table_for
+        nCrank = self.nCrank
+
+        def pre_step(mbs_, t):
+            if self.speed_mode == "prescribed":
+                i = int(round(t / h))
+                row = self._table[min(i, self._table.shape[0] - 1)]
+                for j, (cyl, lg) in enumerate(loads):
+                    mbs_.SetLoadParameter(lg, "loadVector", [0.0, -row[j], 0.0])
+            else:
+                q = mbs_.GetNodeOutput(nCrank, OVT.Coordinates)[2]
+                qd = mbs_.GetNodeOutput(nCrank, OVT.Coordinates_t)[2]
+                th = math.degrees(q + qd * h)
+                for cyl, lg in loads:
+                    mbs_.SetLoadParameter(lg, "loadVector", [0.0, -float(self._gas_force(cyl, th)[0]), 0.0])
+            for cyl, ofr, oj in friction:
+                fpin = mbs_.GetObjectOutput(oj, OVT.Force)
+                mbs_.SetObjectParameter(ofr, "dynamicFrictionForce",
+                                        mu_r * math.hypot(fpin[0], fpin[1]))
+            return True
+        mbs.SetPreStepUserFunction(pre_step)
+
+    # -- running --------------------------------------------------------------
+    def run(self, end_time_s: float, accel_period_s: float | None = None, progress=None) -> RawResult:
+        """Integrate from t = 0 (cylinder-1 firing TDC) to ``end_time_s``."""
+        exu, mbs, h = self._exu, self.mbs, self.step_s
+        n = int(round(end_time_s / h))
+        if self.speed_mode == "prescribed":
+            self._table = self._table_for(n + 2)
+        accel_period = accel_period_s
+        if accel_period is not None:
+            self.handles.add_sensors(mbs, accel_period)
+            mbs.Assemble()
+        ss = exu.SimulationSettings()
+        ti = ss.timeIntegration
+        ti.numberOfSteps = n
+        ti.endTime = n * h
+        ti.verboseMode = 0
+        ti.adaptiveStep = True
+        ti.newton.relativeTolerance = self.options.newton_relative_tolerance
+        ti.newton.absoluteTolerance = 1e-10
+        ti.newton.modifiedNewtonContractivity = self.options.newton_contractivity
+        ti.generalizedAlpha.spectralRadius = self.options.spectral_radius
+        ti.generalizedAlpha.computeInitialAccelerations = True
+        ss.solution.file.write = False
+        ss.solution.sensors.writePeriod = h
+        ss.displayComputationTime = False
+        ss.displayStatistics = False
+        ss.linearSolverType = getattr(exu.LinearSolverType, __import__("os").environ.get("LSOLVER","EXUdense"))
+        t0, c0 = time.perf_counter(), time.process_time()
+        ok = exu.SolveDynamic(mbs, ss, storeSolver=True)
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
+        if not ok:
+            raise RuntimeError("Exudyn time integration failed")
+        stats = {}
+        try:
+            it = mbs.sys["dynamicSolver"].it
+            stats = {"newton_iterations": int(it.newtonStepsCount) if hasattr(it, "newtonStepsCount") else None,
+                     "jacobian_updates": int(it.newtonJacobiCount) if hasattr(it, "newtonJacobiCount") else None,
+                     "steps": int(it.currentStepIndex) if hasattr(it, "currentStepIndex") else n}
+        except Exception:   # statistics are informative only
+            stats = {"steps": n}
+        stats["cpu_s"] = cpu
+        return self._collect(wall, stats, accel_period)
+
+    def _collect(self, wall, stats, accel_period) -> RawResult:
+        mbs, eng = self.mbs, self.engine
+        get = mbs.GetSensorStoredData
+        cr = get(self.sCrankPos)
+        t = cr[:, 0]
+        keep = t > 0.5 * self.step_s      # drop the initial value if present
+        t = t[keep]
+        crank_deg = np.degrees(cr[keep, 3])
+        crank_speed = get(self.sCrank)[keep, 3]
+        cg = eng.piston.cg_above_pin
+        e = eng.piston.pin_offset
+        px, py, tilt, thrust, gas = {}, {}, {}, {}, {}
+        gaps, rates, film, contact = {}, {}, {}, {}
+        for cyl in self.cylinders:
+            pos = get(self.sPos[cyl])[keep, 1:]
+            vel = get(self.sVel[cyl])[keep, 1:]
+            ref = np.asarray(mbs.GetNodeParameter(self.nPiston[cyl], "referenceCoordinates"))
+            x, y, phi = pos[:, 0] + ref[0], pos[:, 1] + ref[1], pos[:, 2] + ref[2]
+            vx, vy, wphi = vel[:, 0], vel[:, 1], vel[:, 2]
+            c, s = np.cos(phi), np.sin(phi)
+            # pin position (local (e, -cg)); lateral displacement of the axis at pin height
+            px[cyl] = x + (-s * (-cg))
+            py[cyl] = y + c * (-cg) + s * e
+            tilt[cyl] = phi
+            fpin = get(self.sPin[cyl])[keep, 1:]
+            thrust[cyl] = self._pin_force_sign * fpin[:, 0]
+            gas[cyl] = self._gas_force(cyl, crank_deg)
+            if self.options.secondary_motion:
+                r = eng.bore / 2.0 - eng.radial_clearance(cyl)
+                for pt in PATCH_POINTS:
+                    side = 1.0 if pt.endswith("major") else -1.0
+                    h = (eng.piston.skirt_top_above_pin if pt.startswith("top")
+                         else eng.piston.skirt_bottom_above_pin) - cg
+                    lx, ly = side * r, h
+                    sx = x + c * lx - s * ly
+                    svx = vx - wphi * (s * lx + c * ly)
+                    if (cyl, pt) in self.sWall:
+                        sp, sv = self.sWall[(cyl, pt)]
+                        wx, wvx = get(sp)[keep, 1], get(sv)[keep, 1]
+                    else:
+                        wx, wvx = side * eng.bore / 2.0, 0.0
+                    g = side * (wx - sx)
+                    gd = side * (wvx - svx)
+                    gaps[(cyl, pt)], rates[(cyl, pt)] = g, gd
+                    film[(cyl, pt)], contact[(cyl, pt)] = skirt_force(g, gd, self.law)
+        acc = self.handles.accelerations(mbs) if accel_period is not None else {}
+        return RawResult(t=t, crank_deg=crank_deg, crank_speed=crank_speed, cylinders=self.cylinders,
+                         piston_x=px, piston_y=py, piston_tilt=tilt, side_thrust=thrust, gas_force=gas,
+                         gap=gaps, gap_rate=rates, film=film, contact=contact, step_s=self.step_s,
+                         wall_s=wall, accelerations=acc, accel_period_s=accel_period, solver_stats=stats)
+
+    #: sign turning the revolute joint's x force into "force of the rod on the piston"
+    _pin_force_sign = -1.0

@@ -1,0 +1,177 @@
+"""Step 1, align: the same signal chain on a recording and on a simulation.
+
+A filter bank of band-pass -> squared envelope -> crank-angle resampling
+(the seed's chain, from :mod:`pistonslap.signal`, per band) turns the
+``accel`` channel into per-cycle window energies: for each band ``b``,
+cycle ``c`` and crank window ``w`` the mean squared envelope
+``energy[b, c, w]`` ((m/s^2)^2). The cycle-to-cycle scatter of a
+recording's energies is its noise floor (:mod:`.locate`).
+
+Firing TDC of cylinder 1 is told from the once-per-revolution tacho with
+``pressure_1`` when the file has it, else from the vibration
+(:func:`pistonslap.signal.tacho.firing_pulses`); simulation and recording go
+through the same code.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import ConfigError, PistonslapError
+
+__all__ = ["FeatureSpec", "Aligned", "align", "DEFAULT_BANDS_HZ"]
+
+#: Octave filter bank from the seed's 400 Hz lower edge up to the accelerometer band.
+DEFAULT_BANDS_HZ = ((400.0, 800.0), (800.0, 1600.0), (1600.0, 3200.0), (3200.0, 6400.0),
+                    (6400.0, 11000.0))
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """How recordings are turned into features (shared by recording and simulation).
+
+    Attributes
+    ----------
+    bands_hz : tuple of (lo, hi)
+        Filter-bank bands (Hz); bands above 0.45 fs are dropped.
+    window_deg : float
+        Crank-window width (deg); must divide 720 into whole windows.
+    samples_per_cycle : int
+        Angular samples per 720-deg cycle (a multiple of 720 / window_deg).
+    common_band_hz : (lo, hi)
+        The band whose envelope and harmonics are overlaid in the report (the seed's).
+    n_harmonics : int
+        Harmonics of the cycle (orders of 1/720 deg) kept for overlays.
+    channel : str
+        Vibration channel.
+    """
+    bands_hz: tuple = DEFAULT_BANDS_HZ
+    window_deg: float = 10.0
+    samples_per_cycle: int = 1440
+    common_band_hz: tuple = (400.0, 3200.0)
+    n_harmonics: int = 40
+    channel: str = "accel"
+
+    def __post_init__(self):
+        nw = 720.0 / self.window_deg
+        if abs(nw - round(nw)) > 1e-9 or nw < 2:
+            raise ConfigError("window_deg", self.window_deg, "a divisor of 720 giving >= 2 windows")
+        if self.samples_per_cycle % int(round(nw)):
+            raise ConfigError("samples_per_cycle", self.samples_per_cycle,
+                              f"a multiple of {int(round(nw))} (720 / window_deg)")
+        for lo, hi in self.bands_hz:
+            if not 0 < lo < hi:
+                raise ConfigError("bands_hz", list(self.bands_hz), "bands with 0 < lo < hi (Hz)")
+
+    @property
+    def n_windows(self) -> int:
+        return int(round(720.0 / self.window_deg))
+
+    @property
+    def window_edges_deg(self) -> np.ndarray:
+        return np.arange(self.n_windows + 1) * self.window_deg
+
+    def bands_for(self, fs: float) -> list[tuple[float, float]]:
+        out = []
+        for lo, hi in self.bands_hz:
+            hi = min(hi, 0.45 * fs)
+            if hi > lo * 1.2:
+                out.append((float(lo), float(hi)))
+        if not out:
+            raise ConfigError("bands_hz", list(self.bands_hz), f"at least one band below 0.45 fs = {0.45*fs:g} Hz")
+        return out
+
+
+@dataclass
+class Aligned:
+    """Crank-angle features of one recording.
+
+    Attributes
+    ----------
+    bands_hz : ndarray, shape (n_bands, 2)
+    window_edges_deg : ndarray, shape (n_windows + 1,)
+    energy : ndarray, shape (n_bands, n_cycles, n_windows)
+        Mean squared envelope in each window ((m/s^2)^2).
+    crank_deg : ndarray, shape (samples_per_cycle,)
+    envelope_cycles : ndarray, shape (n_cycles, samples_per_cycle)
+        Squared envelope in ``common_band_hz`` on crank angle, per cycle.
+    speed_rpm, load_Nm : float
+    firing_method : str
+        How cylinder-1 firing TDC was told (pressure / vibration / ...).
+    """
+    bands_hz: np.ndarray
+    window_edges_deg: np.ndarray
+    energy: np.ndarray
+    crank_deg: np.ndarray
+    envelope_cycles: np.ndarray
+    speed_rpm: float
+    load_Nm: float
+    firing_method: str = ""
+    notes: list = field(default_factory=list)
+
+    @property
+    def n_cycles(self) -> int:
+        return self.energy.shape[1]
+
+    @property
+    def mean_energy(self) -> np.ndarray:
+        """(n_bands, n_windows) cycle-averaged window energy."""
+        return self.energy.mean(axis=1)
+
+    @property
+    def envelope_mean(self) -> np.ndarray:
+        return self.envelope_cycles.mean(axis=0)
+
+    def harmonics(self, n_harmonics: int = 40):
+        """Amplitude and phase (deg) of the cycle-averaged common-band envelope, orders 1..n."""
+        e = self.envelope_mean
+        c = np.fft.rfft(e) / e.size
+        c = c[1:n_harmonics + 1]
+        return 2 * np.abs(c), np.degrees(np.angle(c))
+
+
+def _firing(rec, accel, spec: FeatureSpec):
+    from ..signal.tacho import firing_pulses, tacho_pulses
+    tacho = rec["tacho"]
+    pulses = tacho_pulses(tacho.data, tacho.fs)
+    pressure = None
+    if "pressure_1" in rec and rec["pressure_1"].fs == tacho.fs:
+        pressure = rec["pressure_1"].data
+    vib = accel.data if accel.fs == tacho.fs else None
+    fp = firing_pulses(pulses, tacho.fs, pressure=pressure, vibration=vib)
+    return fp
+
+
+def align(rec, spec: FeatureSpec | None = None) -> Aligned:
+    """Filter-bank crank-angle energies of ``rec`` (a :class:`pistonslap.recording.Recording`).
+
+    Needs channels ``spec.channel`` (acceleration) and ``tacho``; raises a
+    :class:`PistonslapError` naming what is missing or too short.
+    """
+    from ..signal.angular import angular_resample
+    from ..signal.envelope import bandpass, squared_envelope
+    spec = spec or FeatureSpec()
+    accel = rec[spec.channel]
+    fp = _firing(rec, accel, spec)
+    pulses = np.asarray(fp.all_pulses_s, dtype=float)
+    bands = spec.bands_for(accel.fs)
+    nw = spec.n_windows
+    spc = spec.samples_per_cycle
+    energies = []
+    for lo, hi in bands:
+        env = squared_envelope(bandpass(accel.data, accel.fs, (lo, hi)))
+        ang = angular_resample(env, accel.fs, pulses, spc, pulses_per_cycle=2, min_cycles=1)
+        energies.append(ang.cycles.reshape(ang.cycles.shape[0], nw, spc // nw).mean(axis=2))
+    n_c = min(e.shape[0] for e in energies)
+    energy = np.stack([e[:n_c] for e in energies])
+    lo, hi = spec.common_band_hz
+    hi = min(hi, 0.45 * accel.fs)
+    env = squared_envelope(bandpass(accel.data, accel.fs, (lo, hi)))
+    ang = angular_resample(env, accel.fs, pulses, spc, pulses_per_cycle=2, min_cycles=1)
+    if n_c < 1:
+        raise PistonslapError("recording: no complete 720-deg cycle between tacho pulses")
+    return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,
+                   energy=energy, crank_deg=ang.crank_deg, envelope_cycles=ang.cycles[:n_c],
+                   speed_rpm=float(rec.speed_rpm), load_Nm=float(rec.load_Nm),
+                   firing_method=fp.method, notes=[fp.ambiguity])

@@ -1,0 +1,301 @@
+"""Step 2, locate: residual maps over crank window x band, and their significance.
+
+Features are log window energies ``f = ln(E)`` (so a sensor gain is an
+additive constant). The recording is modelled as
+``E_rec = g^2 E_sim + N_b``: ``g`` is one sensor gain shared by all operating
+points (a nuisance, fitted) and ``N_b`` the recording's additive noise per
+band and operating point (estimated from the quietest windows). The
+uncertainty of each cell combines
+
+- the standard error of the recording's cycle mean (from its cycle-to-cycle
+  scatter, shrunk towards the band's median so that few cycles still give a
+  usable estimate),
+- the same for the simulation (non-zero when it has cycle-to-cycle variation),
+- a model floor ``model_floor`` (ln units) for what no candidate is meant
+  to explain (a block that differs slightly, discretisation).
+
+``z = (f_rec - f_model) / sigma``. A cell is significant when ``|z|`` exceeds
+a Bonferroni threshold over all cells and operating points, or when the
+Stouffer combination over operating points exceeds the threshold over the
+cells of one map (consistent but weaker mismatches). Significant cells are
+grouped into connected regions (adjacent windows, circular over 720 deg, and
+adjacent bands).
+
+A per-band scatter feature compares the cycle-to-cycle spread of log energy
+in the recording's loudest windows with the simulation's (the signature of
+cycle-to-cycle combustion variation).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.stats import norm
+
+from .features import Aligned
+
+__all__ = ["CompareSettings", "Comparison", "compare_all", "bonferroni_z", "find_regions",
+           "Region"]
+
+
+@dataclass(frozen=True)
+class CompareSettings:
+    """Statistics settings (see the module docstring)."""
+    model_floor: float = 0.2          #: ln-energy units (0.2 = +-0.9 dB of energy)
+    noise_percentile: float = 15.0    #: which quiet windows set the additive noise N_b
+    shrink_dof: float = 6.0           #: pseudo degrees of freedom of the pooled scatter
+    scatter_floor: float = 0.15       #: std of ln E below which scatter is not told apart
+    scatter_top_fraction: float = 0.25  #: loudest windows used for the scatter feature
+    alpha: float = 0.01               #: family-wise error rate of the locate step
+    fit_gain: bool = True             #: fit the shared sensor gain (else g = 1)
+    max_gain_ln: float = math.log(10.0)
+
+
+def bonferroni_z(alpha: float, m: int) -> float:
+    """Two-sided z threshold keeping the family-wise error at ``alpha`` over ``m`` tests."""
+    return float(norm.isf(alpha / (2.0 * max(int(m), 1))))
+
+
+@dataclass
+class Comparison:
+    """Recording vs model at one operating point (arrays (n_bands, n_windows) unless noted)."""
+    f_rec: np.ndarray
+    f_model: np.ndarray
+    sigma: np.ndarray
+    z: np.ndarray
+    excess: np.ndarray               #: E_rec - (g^2 E_sim + N), (m/s^2)^2
+    noise: np.ndarray                #: (n_bands,) N_b
+    scatter_z: np.ndarray            #: (n_bands,)
+    scatter_rec: np.ndarray
+    scatter_model: np.ndarray
+    gain: float
+
+    @property
+    def chi2(self) -> float:
+        return float(np.sum(self.z ** 2) + np.sum(self.scatter_z ** 2))
+
+    def residual_vector(self) -> np.ndarray:
+        return np.concatenate([self.z.ravel(), self.scatter_z])
+
+
+def _log_mean_se(energy: np.ndarray, shrink_dof: float):
+    """ln of the cycle mean and its standard error, shape (n_bands, n_windows)."""
+    n = energy.shape[1]
+    m = energy.mean(axis=1)
+    tiny = 1e-12 * max(float(np.max(m)), 1e-300)
+    m = np.maximum(m, tiny)
+    if n >= 2:
+        s2 = energy.var(axis=1, ddof=1) / n / m ** 2       # delta method on ln(mean)
+        pooled = np.median(s2, axis=1, keepdims=True)
+        dof = n - 1
+        s2 = (dof * s2 + shrink_dof * pooled) / (dof + shrink_dof)
+    else:
+        s2 = np.zeros_like(m)
+    return m, s2
+
+
+def _scatter(energy: np.ndarray, loud: np.ndarray, noise=None):
+    """Std over cycles of ln E in the windows ``loud`` (bool (n_bands, n_windows)) and its dof.
+
+    ``noise`` (n_bands,): additive noise energy; the log-energy variance it
+    causes by itself (about ``2 N / E`` per window) is removed.
+    """
+    n = energy.shape[1]
+    if n < 2:
+        return np.zeros(energy.shape[0]), np.zeros(energy.shape[0])
+    tiny = 1e-12 * max(float(energy.max()), 1e-300)
+    le = np.log(np.maximum(energy, tiny))
+    var = le.var(axis=1, ddof=1)                    # (n_bands, n_windows)
+    if noise is not None:
+        m = np.maximum(energy.mean(axis=1), tiny)
+        var = np.maximum(var - 2.0 * noise[:, None] / m, 0.0)
+    s = np.sqrt(np.array([var[b][loud[b]].mean() if loud[b].any() else 0.0
+                          for b in range(energy.shape[0])]))
+    dof = (n - 1) * np.maximum(loud.sum(axis=1) / 4.0, 1.0)  # neighbouring windows correlate
+    return s, dof
+
+
+def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings,
+                 rec_stats=None) -> Comparison:
+    if rec.energy.shape[0] != sim.energy.shape[0] or rec.energy.shape[2] != sim.energy.shape[2]:
+        raise ValueError("recording and simulation features have different shapes")
+    m_rec, s2_rec = rec_stats if rec_stats is not None else _log_mean_se(rec.energy, st.shrink_dof)
+    m_sim, s2_sim = _log_mean_se(sim.energy, st.shrink_dof)
+    g2 = math.exp(2 * ln_gain)
+    model = g2 * sim.energy.mean(axis=1)
+    diff = m_rec - model
+    noise = np.maximum(np.percentile(diff, st.noise_percentile, axis=1), 0.0)
+    noise = np.minimum(noise, np.percentile(m_rec, st.noise_percentile, axis=1))
+    model_e = model + noise[:, None]
+    tiny = 1e-6 * np.median(m_rec, axis=1, keepdims=True)
+    f_rec = np.log(m_rec + tiny)
+    f_mod = np.log(model_e + tiny)
+    # the simulation's relative SE applies to its signal share of the model energy
+    share = model / np.maximum(model_e, 1e-300)
+    sigma = np.sqrt(s2_rec + s2_sim * share ** 2 + st.model_floor ** 2)
+    z = (f_rec - f_mod) / sigma
+    # loud windows: in the top fraction and well above the band's quiet level (noise
+    # windows have a large log-energy scatter of their own)
+    quiet = np.percentile(m_rec, st.noise_percentile, axis=1)
+    loud = (m_rec >= np.quantile(m_rec, 1.0 - st.scatter_top_fraction, axis=1, keepdims=True)) & \
+        (m_rec >= 0.1 * m_rec.max(axis=1, keepdims=True)) & (m_rec >= 30.0 * quiet[:, None])
+    sr, dof_r = _scatter(rec.energy, loud, quiet)
+    sm, dof_m = _scatter(sim.energy, loud)
+    if rec.n_cycles >= 3 and sim.n_cycles >= 2:
+        fr = 0.5 * np.log(sr ** 2 + st.scatter_floor ** 2)
+        fm = 0.5 * np.log(sm ** 2 + st.scatter_floor ** 2)
+        # SE of ln(std) ~ 1/sqrt(2 dof), only on the part of the spread above the floor
+        wr = sr ** 2 / (sr ** 2 + st.scatter_floor ** 2)
+        wm = sm ** 2 / (sm ** 2 + st.scatter_floor ** 2)
+        se = np.sqrt(wr ** 2 / (2 * dof_r) + wm ** 2 / (2 * np.maximum(dof_m, 1)) + 0.05 ** 2)
+        sz = np.where(loud.any(axis=1), (fr - fm) / se, 0.0)
+    else:
+        sz = np.zeros(rec.energy.shape[0])
+    return Comparison(f_rec=f_rec, f_model=f_mod, sigma=sigma, z=z, excess=m_rec - model_e,
+                      noise=noise, scatter_z=sz, scatter_rec=sr, scatter_model=sm, gain=math.exp(ln_gain))
+
+
+def compare_all(recs: list[Aligned], sims: list[Aligned], settings: CompareSettings | None = None,
+                ln_gain: float | None = None) -> list[Comparison]:
+    """Compare each recording with its simulation, with one shared sensor gain.
+
+    The gain (a nuisance) is fitted by minimising the total chi-square unless
+    ``ln_gain`` is given or ``settings.fit_gain`` is False.
+    """
+    st = settings or CompareSettings()
+    stats = [_log_mean_se(r.energy, st.shrink_dof) for r in recs]
+    if ln_gain is None:
+        if st.fit_gain:
+            def cost(lg):
+                return sum(_compare_one(r, s, lg, st, rs).chi2 for r, s, rs in zip(recs, sims, stats))
+            # coarse scan first: the noise model makes the cost non-convex in g
+            grid = np.linspace(-st.max_gain_ln, st.max_gain_ln, 25)
+            costs = [cost(g) for g in grid]
+            i = int(np.argmin(costs))
+            lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+            res = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                  options={"xatol": 1e-3})
+            ln_gain = float(res.x) if res.fun <= costs[i] else float(grid[i])
+        else:
+            ln_gain = 0.0
+    return [_compare_one(r, s, ln_gain, st, rs) for r, s, rs in zip(recs, sims, stats)]
+
+
+@dataclass
+class Region:
+    """A connected set of significant cells."""
+    crank_deg: tuple[float, float]     #: core window: where the excess energy is concentrated
+    extent_deg: tuple[float, float]    #: all significant windows of the region
+    band_hz: tuple[float, float]
+    z_max: float
+    sign: int                          #: +1: recording louder than the model
+    n_cells: int
+    chi2: float
+    operating_points: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"crank_deg": [round(self.crank_deg[0], 3), round(self.crank_deg[1], 3)],
+                "extent_deg": [round(self.extent_deg[0], 3), round(self.extent_deg[1], 3)],
+                "band_hz": [float(self.band_hz[0]), float(self.band_hz[1])],
+                "significance": {"z_max": round(float(self.z_max), 3), "n_cells": int(self.n_cells),
+                                 "chi2": round(float(self.chi2), 3), "sign": int(self.sign),
+                                 "operating_points": list(self.operating_points)}}
+
+
+def significance_mask(z_maps: np.ndarray, alpha: float):
+    """Boolean (n_bands, n_windows) map of significant cells and the two thresholds.
+
+    ``z_maps``: (n_ops, n_bands, n_windows). Half of ``alpha`` goes to the
+    per-cell test over all cells of all maps, half to the Stouffer test over
+    the cells of one map.
+    """
+    n_ops, nb, nw = z_maps.shape
+    z_each = bonferroni_z(alpha / 2, n_ops * nb * nw)
+    z_comb = bonferroni_z(alpha / 2, nb * nw)
+    stouffer = z_maps.sum(axis=0) / math.sqrt(n_ops)
+    each = np.abs(z_maps) >= z_each
+    mask = each.any(axis=0) | (np.abs(stouffer) >= z_comb)
+    return mask, stouffer, each, z_each, z_comb
+
+
+def _components(mask: np.ndarray) -> list[list[tuple[int, int]]]:
+    nb, nw = mask.shape
+    seen = np.zeros_like(mask, dtype=bool)
+    comps = []
+    for b in range(nb):
+        for w in range(nw):
+            if mask[b, w] and not seen[b, w]:
+                stack, comp = [(b, w)], []
+                seen[b, w] = True
+                while stack:
+                    cb, cw = stack.pop()
+                    comp.append((cb, cw))
+                    for db, dw in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                        nb2, nw2 = cb + db, (cw + dw) % nw
+                        if 0 <= nb2 < nb and mask[nb2, nw2] and not seen[nb2, nw2]:
+                            seen[nb2, nw2] = True
+                            stack.append((nb2, nw2))
+                comps.append(comp)
+    return comps
+
+
+def _circular_span(ws: list[int], nw: int) -> tuple[int, int]:
+    """(start, length) of the shortest circular run covering window indices ``ws``."""
+    s = sorted(set(ws))
+    if len(s) == nw:
+        return 0, nw
+    gaps = [((s[(i + 1) % len(s)] - s[i]) % nw, i) for i in range(len(s))]
+    g, i = max(gaps)
+    start = s[(i + 1) % len(s)]
+    return start, nw - g + 1
+
+
+def find_regions(comparisons: list[Comparison], bands_hz: np.ndarray, edges_deg: np.ndarray,
+                 alpha: float = 0.01, op_labels: list[str] | None = None,
+                 core_fraction: float = 0.25) -> list[Region]:
+    """Significant mismatch regions, strongest first."""
+    z_maps = np.stack([c.z for c in comparisons])
+    mask, stouffer, each, _, _ = significance_mask(z_maps, alpha)
+    nw = mask.shape[1]
+    wdeg = float(edges_deg[1] - edges_deg[0])
+    labels = op_labels or [str(i) for i in range(len(comparisons))]
+    # excess energy normalised per operating point and band, for the core window
+    ex = np.stack([c.excess for c in comparisons])
+    scale = np.maximum(np.abs(ex).max(axis=2, keepdims=True), 1e-300)
+    ex_n = (ex / scale).mean(axis=0)
+    regions = []
+    for comp in _components(mask):
+        bs = sorted({b for b, _ in comp})
+        ws = [w for _, w in comp]
+        zs = np.array([stouffer[b, w] for b, w in comp])
+        sign = 1 if zs.sum() >= 0 else -1
+        start, length = _circular_span(ws, nw)
+        idx = [(start + k) % nw for k in range(length)]
+        prof = np.array([sign * ex_n[bs][:, w].sum() for w in idx])
+        k0 = int(np.argmax(prof))
+        thr = core_fraction * prof[k0]
+        a = b = k0
+        while a - 1 >= 0 and prof[a - 1] >= thr:
+            a -= 1
+        while b + 1 < length and prof[b + 1] >= thr:
+            b += 1
+        core = ((start + a) * wdeg, (start + b + 1) * wdeg)
+        ext = (start * wdeg, (start + length) * wdeg)
+        ops = [labels[i] for i in range(len(comparisons)) if any(each[i, bb, ww] for bb, ww in comp)]
+        chi2 = float(sum((z_maps[:, bb, ww] ** 2).sum() for bb, ww in comp))
+        regions.append(Region(crank_deg=core, extent_deg=ext,
+                              band_hz=(float(bands_hz[bs[0]][0]), float(bands_hz[bs[-1]][1])),
+                              z_max=float(np.max(np.abs(zs))), sign=sign, n_cells=len(comp),
+                              chi2=chi2, operating_points=ops))
+    regions.sort(key=lambda r: -r.chi2)
+    return regions
+
+
+def scatter_significant(comparisons: list[Comparison], alpha: float = 0.01) -> list[int]:
+    """Bands whose cycle-to-cycle scatter differs significantly (Stouffer over operating points)."""
+    sz = np.stack([c.scatter_z for c in comparisons])
+    comb = sz.sum(axis=0) / math.sqrt(sz.shape[0])
+    thr = bonferroni_z(alpha, sz.shape[1])
+    return [int(b) for b in np.flatnonzero(np.abs(comb) >= thr)]

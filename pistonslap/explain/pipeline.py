@@ -1,0 +1,232 @@
+"""``explain``: align -> locate -> name -> model it -> show the fit improve.
+
+:func:`explain` runs the five steps on recordings at one or more operating
+points and returns the report as a plain dict (written by :mod:`.report`).
+It never reads ``/truth``: recordings are read with
+:meth:`pistonslap.recording.Recording.read`.
+
+Operating points are split into a fit subset (spread over speed and load by
+farthest-point sampling) and held-out points used only to show the
+improvement.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..config import PistonslapError
+from .features import FeatureSpec
+from .library import default_library, library_by_name
+from .locate import (CompareSettings, compare_all, find_regions, scatter_significant,
+                     significance_mask)
+from .problem import Problem
+from .selector import FitResult, Selector, SelectorSettings
+from .simulator import SimSettings, Simulator
+
+__all__ = ["ExplainSettings", "explain", "choose_fit_ops", "residual_summary"]
+
+
+@dataclass(frozen=True)
+class ExplainSettings:
+    sim: SimSettings = field(default_factory=SimSettings)
+    compare: CompareSettings = field(default_factory=CompareSettings)
+    selector: SelectorSettings = field(default_factory=SelectorSettings)
+    spec: FeatureSpec = field(default_factory=FeatureSpec)
+    library: tuple | None = None      #: candidate names (None = all)
+    n_fit: int | None = None          #: fit operating points (None: ceil(n/3), at least 1)
+    workers: int = 2
+    cache_dir: str | None = None
+
+
+def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int) -> list[int]:
+    """Indices of ``n_fit`` operating points spread over (speed, load).
+
+    Start from the point nearest the centroid, then add the point farthest
+    from those chosen (normalised speed and load).
+    """
+    a = np.asarray(ops, float)
+    if len(a) == 0:
+        return []
+    span = np.ptp(a, axis=0)
+    span[span == 0] = 1.0
+    x = (a - a.mean(axis=0)) / span
+    chosen = [int(np.argmin(np.sum(x ** 2, axis=1)))]
+    while len(chosen) < min(n_fit, len(a)):
+        d = np.min(np.stack([np.sum((x - x[c]) ** 2, axis=1) for c in chosen]), axis=0)
+        d[chosen] = -1
+        chosen.append(int(np.argmax(d)))
+    return sorted(chosen)
+
+
+def residual_summary(comps) -> float:
+    """Mean squared z over all cells (and scatter features): 1 = at the noise floor."""
+    r = np.concatenate([c.residual_vector() for c in comps]) if comps else np.zeros(0)
+    return float(np.mean(r ** 2)) if r.size else float("nan")
+
+
+def _regions_for(comps, problem: Problem, op_idx, alpha):
+    labels = [problem.op_labels[i] for i in op_idx]
+    f0 = problem.rec_features[0]
+    return find_regions(comps, f0.bands_hz, f0.window_edges_deg, alpha=alpha, op_labels=labels)
+
+
+def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None = None,
+            progress: Callable[[str], None] | None = None, simulator: Simulator | None = None,
+            engine_path: str | None = None) -> dict:
+    """Run the explain steps; returns the report dict (and writes it when ``out_dir`` is given).
+
+    Parameters
+    ----------
+    engine : Engine
+        The model as the user believes it.
+    recordings : list of Recording
+        One per operating point (``accel`` and ``tacho``; ``pressure_1`` optional).
+    out_dir : path, optional
+        Where ``report.json``, ``report.html``, figures and ``updated_engine.yaml`` go.
+    """
+    st = settings or ExplainSettings()
+    say = progress or (lambda m: None)
+    if not recordings:
+        raise PistonslapError("explain: no recordings given; need at least one operating point")
+    t_start = time.perf_counter()
+    own_sim = simulator is None
+    sim = simulator or Simulator(st.sim, workers=st.workers, cache_dir=st.cache_dir, progress=say)
+    try:
+        lib = library_by_name(st.library, engine) if st.library else default_library(engine)
+        say(f"[1/5] align: {len(recordings)} recording(s) on crank angle, "
+            f"{len(st.spec.bands_hz)} bands x {st.spec.n_windows} windows")
+        problem = Problem(engine, recordings, lib, sim, st.spec, st.compare,
+                          base_cycles=st.sim.cycles, progress=say)
+        n = len(recordings)
+        ops = [(r.speed_rpm, r.load_Nm) for r in recordings]
+        n_fit = st.n_fit or max(1, math.ceil(n / 3))
+        fit_ops = choose_fit_ops(ops, n_fit)
+        held = [i for i in range(n) if i not in fit_ops]
+        all_ops = list(range(n))
+        say(f"      fit on {', '.join(problem.op_labels[i] for i in fit_ops)}; "
+            f"{len(held)} held out")
+
+        say("[2/5] locate: simulating the model as given")
+        t0 = time.perf_counter()
+        base_all = problem.compare([{}], all_ops, "the model as given")[0]
+        t_base = time.perf_counter() - t0
+        alpha = st.compare.alpha
+        mismatch = _regions_for(base_all, problem, all_ops, alpha)
+        scat = scatter_significant(base_all, alpha)
+        say(f"      {len(mismatch)} significant region(s); scatter differs in "
+            f"{len(scat)} band(s)")
+
+        selector = Selector(problem, fit_ops, st.selector, progress=say)
+        base_fit_comps = [base_all[i] for i in fit_ops]
+        base_fit = selector._result({}, base_fit_comps)
+        mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
+        selector.sig_mask = np.broadcast_to(mask, (len(fit_ops),) + mask.shape)
+        if mismatch or scat:
+            say("[3/5] name: screening and fitting candidates")
+            final = selector.select(base_fit)
+        else:
+            say("[3/5] name: nothing significant to explain")
+            final = base_fit
+        model = final.model
+
+        say("[4/5] model it: the updated model at every operating point")
+        after_all = problem.compare([model], all_ops, "the updated model")[0] if model else base_all
+        remaining = _regions_for(after_all, problem, all_ops, alpha) if model else mismatch
+        scat_after = scatter_significant(after_all, alpha)
+        updated_engine = problem.engine_for(model)
+
+        found = []
+        for name, vals in model.items():
+            cand = problem.library[name]
+            ci = final.ci95.get(name, {})
+            params = {p.name: {"value": float(vals[p.name]), "unit": p.unit,
+                               "ci95": [float(x) for x in ci.get(p.name, [vals[p.name]] * 2)]}
+                      for p in cand.parameters}
+            ev = dict(getattr(selector, "evidence", {}).get(name, {}))
+            ev = {k: float(v) for k, v in ev.items()}
+            ev["kind"] = cand.kind
+            ev["signature"] = cand.signature
+            found.append({"physics": name, "parameters": params, "evidence": ev})
+        unexplained = [r.to_dict() for r in remaining]
+        if scat_after:
+            bands = problem.rec_features[0].bands_hz
+            for b in scat_after:
+                unexplained.append({"crank_deg": [0.0, 720.0], "band_hz": [float(bands[b][0]), float(bands[b][1])],
+                                    "significance": {"kind": "cycle-to-cycle scatter"}})
+        res = {"before": residual_summary([base_all[i] for i in fit_ops]),
+               "after": residual_summary([after_all[i] for i in fit_ops]),
+               "held_out_before": residual_summary([base_all[i] for i in held]) if held else None,
+               "held_out_after": residual_summary([after_all[i] for i in held]) if held else None,
+               "per_operating_point": [
+                   {"operating_point": problem.op_labels[i], "speed_rpm": ops[i][0],
+                    "load_Nm": ops[i][1], "role": "fit" if i in fit_ops else "held_out",
+                    "before": residual_summary([base_all[i]]), "after": residual_summary([after_all[i]])}
+                   for i in all_ops],
+               "measure": "mean squared z over crank-window x band cells and scatter features "
+                          "(1 = at the recording's noise floor plus the model floor)"}
+        if not found and not unexplained:
+            verdict = "nothing missing"
+        elif found and not unexplained:
+            verdict = "found: " + ", ".join(f["physics"] for f in found)
+        elif found:
+            verdict = "found: " + ", ".join(f["physics"] for f in found) + "; part unexplained"
+        else:
+            verdict = "unexplained"
+        report = {"verdict": verdict, "found": found, "unexplained": unexplained,
+                  "mismatch": [r.to_dict() for r in mismatch],
+                  "scatter_mismatch_bands_hz": [list(map(float, problem.rec_features[0].bands_hz[b]))
+                                                for b in scat],
+                  "residual": res, "updated_engine": None,
+                  "fit_operating_points": [problem.op_labels[i] for i in fit_ops],
+                  "held_out_operating_points": [problem.op_labels[i] for i in held],
+                  "gain": {"before": base_all[0].gain, "after": after_all[0].gain},
+                  "selection": {"history": _jsonable(selector.history),
+                                "screens": _jsonable(selector.screens),
+                                "bic_before": base_fit.bic, "bic_after": final.bic,
+                                "n_features": final.n},
+                  "library": [{"physics": c.name, "kind": c.kind, "signature": c.signature,
+                               "parameters": [{"name": p.name, "unit": p.unit, "bounds": [p.lo, p.hi],
+                                               "nominal": p.nominal, "scale": p.scale}
+                                              for p in c.parameters]} for c in lib],
+                  "alignment": {"firing": [f.firing_method for f in problem.rec_features],
+                                "cycles": [f.n_cycles for f in problem.rec_features]},
+                  "engine": engine_path or getattr(engine, "name", ""),
+                  "timing_s": {"total": time.perf_counter() - t_start,
+                               "base_simulations": t_base,
+                               "simulation_wait": sim.seconds,
+                               "simulation_cpu": sim.sim_seconds,
+                               "fits": selector.fit_seconds,
+                               "simulations_run": sim.n_run, "cache_hits": sim.n_hit}}
+        say(f"[5/5] residual (fit ops) {res['before']:.3g} -> {res['after']:.3g}; held out "
+            f"{_fmt(res['held_out_before'])} -> {_fmt(res['held_out_after'])}; verdict: {verdict}")
+        if out_dir is not None:
+            from .report import write_report
+            extras = {"problem": problem, "base": base_all, "after": after_all, "model": model,
+                      "updated_engine": updated_engine, "fit_ops": fit_ops}
+            write_report(report, out_dir, extras)
+        report["timing_s"]["total"] = time.perf_counter() - t_start
+        return report
+    finally:
+        if own_sim:
+            sim.close()
+
+
+def _fmt(x):
+    return "n/a" if x is None else f"{x:.3g}"
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

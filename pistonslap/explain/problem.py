@@ -1,0 +1,136 @@
+"""The fitting problem: a model (chosen candidates with values) -> residuals.
+
+A *model* is an ordered mapping ``{candidate_name: {parameter: value}}``.
+:class:`Problem` turns models into engines (model candidates), simulates
+them at the operating points of the recordings (through a cached
+:class:`~.simulator.Simulator`), applies the filter candidates to the
+simulated recordings, aligns them (:func:`~.features.align`) and compares
+them with the recordings (:func:`~.locate.compare_all`, shared gain
+profiled out). The optimiser (:mod:`.selector`) only sees residual vectors.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Callable
+
+import numpy as np
+
+from .features import Aligned, FeatureSpec, align
+from .library import Candidate
+from .locate import CompareSettings, Comparison, compare_all
+from .simulator import SimJob, Simulator, job_key
+
+__all__ = ["Problem", "model_key"]
+
+
+def model_key(model: dict) -> str:
+    return json.dumps({k: {p: round(float(v), 12) for p, v in vals.items()} for k, vals in model.items()},
+                      sort_keys=True)
+
+
+class Problem:
+    """Recordings + base engine + library + simulator.
+
+    Parameters
+    ----------
+    engine : Engine
+        The model as the user believes it.
+    recordings : list of Recording
+        One per operating point.
+    library : list of Candidate
+    simulator : Simulator
+    spec : FeatureSpec
+    settings : CompareSettings
+    base_cycles : int
+        Engine cycles per simulation (candidates may ask for more, e.g. scatter).
+    """
+
+    def __init__(self, engine, recordings, library: list[Candidate], simulator: Simulator,
+                 spec: FeatureSpec | None = None, settings: CompareSettings | None = None,
+                 base_cycles: int = 2, progress: Callable[[str], None] | None = None):
+        self.engine = engine
+        self.recordings = list(recordings)
+        self.library = {c.name: c for c in library}
+        self.simulator = simulator
+        self.spec = spec or FeatureSpec()
+        self.settings = settings or CompareSettings()
+        self.base_cycles = int(base_cycles)
+        self.progress = progress or (lambda m: None)
+        self.rec_features: list[Aligned] = [align(r, self.spec) for r in self.recordings]
+        self.op_labels = [f"{r.speed_rpm:g} rpm {r.load_Nm:g} N m" for r in self.recordings]
+        self._feat: dict = {}
+        self.n_evaluations = 0
+
+    # -- model -> engine / simulation --------------------------------------
+    def engine_for(self, model: dict):
+        eng = self.engine
+        for name, vals in model.items():
+            c = self.library[name]
+            if c.kind == "model":
+                eng = c.apply(eng, vals)
+        return eng
+
+    def cycles_for(self, model: dict) -> int:
+        n = self.base_cycles
+        for name, vals in model.items():
+            c = self.library[name]
+            if c.kind == "model" and any(vals[p.name] != p.nominal for p in c.parameters):
+                n = max(n, c.min_cycles)
+        return n
+
+    def _filters(self, model: dict):
+        return [(self.library[n], v) for n, v in model.items() if self.library[n].kind == "filter"]
+
+    def features(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Aligned]]:
+        """Simulated features, ``out[i][j]`` for ``models[i]`` at operating point ``ops[j]``."""
+        jobs, slots = [], []
+        for m in models:
+            eng = self.engine_for(m)
+            cyc = self.cycles_for(m)
+            for o in ops:
+                r = self.recordings[o]
+                jobs.append(SimJob(eng, r.speed_rpm, r.load_Nm, cyc, self.simulator.settings.seed))
+        keys = [job_key(j, self.simulator.settings) for j in jobs]
+        need = [i for i, k in enumerate(keys)]
+        # only simulate what has no aligned feature cached for every filter combination
+        recs = None
+        out_flat = []
+        pending = []
+        for i, m in enumerate(models):
+            fkey = model_key({n: v for n, v in m.items() if self.library[n].kind == "filter"})
+            for j, o in enumerate(ops):
+                idx = i * len(ops) + j
+                k = (keys[idx], fkey)
+                out_flat.append(self._feat.get(k))
+                if out_flat[-1] is None:
+                    pending.append((idx, k, m))
+        if pending:
+            uniq = {}
+            for idx, k, m in pending:
+                uniq.setdefault(keys[idx], jobs[idx])
+            ulist = list(uniq)
+            rec_list = self.simulator.run([uniq[k] for k in ulist], label=label)
+            by_key = dict(zip(ulist, rec_list))
+            for idx, k, m in pending:
+                rec = by_key[keys[idx]]
+                for c, v in self._filters(m):
+                    rec = c.transform(rec, v)
+                f = align(rec, self.spec)
+                self._feat[k] = f
+                out_flat[idx] = f
+        self.n_evaluations += len(models)
+        return [out_flat[i * len(ops):(i + 1) * len(ops)] for i in range(len(models))]
+
+    def compare(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Comparison]]:
+        feats = self.features(models, ops, label)
+        recs = [self.rec_features[o] for o in ops]
+        return [compare_all(recs, f, self.settings) for f in feats]
+
+    @staticmethod
+    def residual(comps: list[Comparison]) -> np.ndarray:
+        return np.concatenate([c.residual_vector() for c in comps])
+
+    @staticmethod
+    def chi2(comps: list[Comparison]) -> float:
+        return float(sum(c.chi2 for c in comps))

@@ -1,0 +1,226 @@
+"""Simulations for explain: content-hash cache and a small process pool.
+
+Every simulation is keyed by the SHA-256 of everything that determines it
+(engine mapping, operating point, cycles, sampling, block, seed); results
+are kept in memory and, when ``cache_dir`` is given, as ``.npz`` files, so
+re-running ``explain`` (or a benchmark trial) costs nothing for what it has
+seen. Only the channels explain uses are kept (``accel``, ``tacho``,
+``pressure_1``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["SimSettings", "Simulator", "SimJob"]
+
+KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
+_CACHE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Simulation settings used for every model evaluation.
+
+    ``block`` is a block YAML path or bundled name (the flexible block is
+    needed for an ``accel`` channel); ``None`` uses the simulate default.
+    """
+    cycles: int = 2
+    warmup_cycles: int = 1
+    fs: float = 25600.0
+    block: str | None = None
+    step_s: float | None = None
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SimJob:
+    engine: object          # pistonslap.engine_model.Engine
+    speed_rpm: float
+    load_Nm: float
+    cycles: int
+    seed: int = 0
+
+
+def _engine_mapping(engine) -> dict:
+    from ..config import to_mapping
+    return to_mapping(engine)
+
+
+def job_key(job: SimJob, st: SimSettings) -> str:
+    payload = {"v": _CACHE_VERSION, "engine": _engine_mapping(job.engine),
+               "speed_rpm": float(job.speed_rpm), "load_Nm": float(job.load_Nm),
+               "cycles": int(job.cycles), "warmup": int(st.warmup_cycles), "fs": float(st.fs),
+               "block": st.block, "step_s": st.step_s, "seed": int(job.seed)}
+    text = json.dumps(payload, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+_BLOCKS: dict = {}
+
+
+def _block(spec, engine):
+    """The flexible block for ``spec`` and ``engine``'s layout (built once per process).
+
+    ``spec`` may be a block YAML path / bundled name or an object that is
+    already a block (has ``add_to_mbs``).
+    """
+    if spec is None:
+        return None
+    if hasattr(spec, "add_to_mbs"):
+        return spec
+    from ..engine_model.kinematics import skirt_heights_at_tdc
+    # the block's patches sit where the skirt runs; a pin offset of a millimetre
+    # moves them by microns, which must not trigger a new FE reduction
+    heights = tuple(round(float(h), 4) for h in
+                    skirt_heights_at_tdc(engine.with_overrides({"piston.pin_offset": 0.0})))
+    key = (str(spec), engine.bore, engine.cylinder_spacing, engine.n_cylinders, heights)
+    if key not in _BLOCKS:
+        from ..fe_block.block import FlexibleBlock
+        _BLOCKS[key] = FlexibleBlock.from_yaml(spec, engine, patch_heights_m=heights)
+    return _BLOCKS[key]
+
+
+def _run_job(engine_map: dict, speed: float, load: float, cycles: int, seed: int,
+             st: SimSettings) -> dict:
+    """Worker: simulate and return the kept channels as plain arrays."""
+    from ..engine_model import Engine
+    from ..engine_model.simulate import simulate
+    eng = Engine.from_dict(engine_map)
+    kw = dict(cycles=int(cycles), warmup_cycles=int(st.warmup_cycles), fs=float(st.fs), seed=int(seed))
+    blk = _block(st.block, eng)
+    if blk is not None:
+        kw["block"] = blk
+    if st.step_s is not None:
+        kw["step_s"] = st.step_s
+    t0 = time.perf_counter()
+    rec = simulate(eng, float(speed), float(load), **kw)
+    out = {"_elapsed_s": time.perf_counter() - t0, "_speed_rpm": rec.speed_rpm,
+           "_load_Nm": rec.load_Nm, "_engine": rec.engine}
+    for n in KEEP_CHANNELS:
+        if n in rec.channels:
+            ch = rec.channels[n]
+            out[n] = (np.asarray(ch.data, dtype=np.float64), float(ch.fs), ch.unit, ch.quantity)
+    return out
+
+
+def _to_recording(d: dict):
+    from ..recording import Channel, Recording
+    chans = {n: Channel(v[0], v[1], v[2], v[3]) for n, v in d.items() if not n.startswith("_")}
+    return Recording(float(d["_speed_rpm"]), float(d["_load_Nm"]), str(d["_engine"]), "simulation",
+                     chans, description="explain model evaluation")
+
+
+class Simulator:
+    """Run batches of simulations with caching and ``workers`` processes.
+
+    Attributes
+    ----------
+    n_run : int
+        Simulations actually run (cache misses).
+    seconds : float
+        Wall time spent waiting for simulations.
+    """
+
+    def __init__(self, settings: SimSettings | None = None, *, workers: int = 2,
+                 cache_dir: str | os.PathLike | None = None,
+                 progress: Callable[[str], None] | None = None, runner=None):
+        self.settings = settings or SimSettings()
+        self.workers = max(1, int(workers))
+        self.cache_dir = Path(cache_dir) if cache_dir else None
+        if self.cache_dir:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
+        self.progress = progress or (lambda msg: None)
+        self._mem: dict[str, dict] = {}
+        self._pool = None
+        self._runner = runner or _run_job
+        self.n_run = 0
+        self.n_hit = 0
+        self.seconds = 0.0
+        self.sim_seconds = 0.0
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _load(self, key: str):
+        if key in self._mem:
+            return self._mem[key]
+        if self.cache_dir:
+            p = self.cache_dir / f"{key}.npz"
+            if p.exists():
+                try:
+                    z = np.load(p, allow_pickle=False)
+                    meta = json.loads(str(z["_meta"]))
+                    d = {"_speed_rpm": meta["speed_rpm"], "_load_Nm": meta["load_Nm"],
+                         "_engine": meta["engine"], "_elapsed_s": 0.0}
+                    for n, info in meta["channels"].items():
+                        d[n] = (z[n], info["fs"], info["unit"], info["quantity"])
+                    self._mem[key] = d
+                    return d
+                except Exception:  # a damaged cache file is simply recomputed
+                    pass
+        return None
+
+    def _store(self, key: str, d: dict):
+        self._mem[key] = d
+        if not self.cache_dir:
+            return
+        meta = {"speed_rpm": d["_speed_rpm"], "load_Nm": d["_load_Nm"], "engine": d["_engine"],
+                "channels": {n: {"fs": v[1], "unit": v[2], "quantity": v[3]}
+                             for n, v in d.items() if not n.startswith("_")}}
+        arrays = {n: v[0] for n, v in d.items() if not n.startswith("_")}
+        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=self.cache_dir)
+        os.close(fd)
+        try:
+            np.savez(tmp, _meta=json.dumps(meta), **arrays)
+            os.replace(tmp, self.cache_dir / f"{key}.npz")
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def run(self, jobs: list[SimJob], label: str = "") -> list:
+        """Recordings for ``jobs`` (same order); cached ones are not rerun."""
+        st = self.settings
+        keys = [job_key(j, st) for j in jobs]
+        todo = {}
+        for k, j in zip(keys, jobs):
+            if self._load(k) is None and k not in todo:
+                todo[k] = j
+        self.n_hit += len(jobs) - len(todo)
+        if todo:
+            t0 = time.perf_counter()
+            self.progress(f"  simulating {len(todo)} case(s){' for ' + label if label else ''} ...")
+            items = list(todo.items())
+            args = [(_engine_mapping(j.engine), j.speed_rpm, j.load_Nm, j.cycles, j.seed, st)
+                    for _, j in items]
+            if self.workers > 1 and len(items) > 1:
+                if self._pool is None:
+                    self._pool = ProcessPoolExecutor(max_workers=self.workers)
+                futs = [self._pool.submit(self._runner, *a) for a in args]
+                results = [f.result() for f in futs]
+            else:
+                results = [self._runner(*a) for a in args]
+            for (k, _), d in zip(items, results):
+                self.sim_seconds += float(d.get("_elapsed_s", 0.0))
+                self._store(k, d)
+            self.n_run += len(items)
+            self.seconds += time.perf_counter() - t0
+        return [_to_recording(self._mem[k]) for k in keys]

@@ -1,0 +1,205 @@
+"""From a :class:`~pistonslap.recording.Recording` to envelope features.
+
+This is the one bridge between recordings (simulated or measured) and
+everything downstream (classifiers, cases, explain): the seed's chain of
+section 3, in order
+
+1. tacho pulses (sub-sample), firing-stroke choice (pressure / cam / vibration),
+2. zero-phase band-pass of the acceleration (default 400-3200 Hz),
+3. squared envelope (Hilbert), in (m/s^2)^2,
+4. angular resampling to ``samples_per_cycle`` points per 720-deg cycle
+   anchored on every tacho pulse (crank 0 = cylinder-1 firing TDC),
+5. synchronous average and cycle-to-cycle scatter,
+6. two-cycle harmonics 1..40 of the average and of every cycle.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..config import ConfigError, check_choice
+from ._checks import SignalError, check_band, check_int
+from .angular import angular_resample, synchronous_average
+from .envelope import DEFAULT_BAND_HZ, bandpass, squared_envelope
+from .harmonics import two_cycle_harmonics
+from .tacho import firing_pulses, speed_from_pulses, tacho_pulses
+
+__all__ = ["EnvelopeFeatures", "envelope_features", "FIRING_METHODS"]
+
+FIRING_METHODS = ("auto", "pressure", "cam", "vibration", "assumed")
+
+
+@dataclass(frozen=True)
+class EnvelopeFeatures:
+    """Squared-envelope features of one recording on crank angle.
+
+    Attributes
+    ----------
+    crank_deg : ndarray, shape (n,)
+        Crank angle of each sample, [0, 720) deg; 0 = cylinder-1 firing TDC.
+    cycles : ndarray, shape (n_cycles, n)
+        Squared envelope of each cycle, (unit of the channel)^2, e.g. (m/s^2)^2.
+    mean, std : ndarray, shape (n,)
+        Synchronous average and cycle-to-cycle standard deviation (ddof=1).
+    amplitude, phase_deg : ndarray, shape (n_harmonics,)
+        Two-cycle harmonics of ``mean`` (index 0 = harmonic 1 of 720 deg);
+        amplitude in the unit of ``mean``, phase in degrees (-180, 180].
+    amplitude_cycles, phase_cycles : ndarray, shape (n_cycles, n_harmonics)
+        The same for every single cycle: their scatter is the noise floor.
+    speed_rpm : float
+        Mean speed measured from the tacho (rev/min).
+    firing_method : str
+        How the firing TDC was chosen: pressure, cam, vibration or assumed.
+    ambiguity : str
+        What that choice rests on and what a wrong choice would do.
+    band_hz : (float, float)
+        Band-pass edges used (Hz).
+    fs : float
+        Sampling frequency of the source channel (Hz).
+    channel : str
+        Name of the vibration channel used.
+    notes : list of str
+        Other warnings (e.g. tacho speed far from the recording's nominal).
+    """
+
+    crank_deg: np.ndarray
+    cycles: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    amplitude: np.ndarray
+    phase_deg: np.ndarray
+    amplitude_cycles: np.ndarray
+    phase_cycles: np.ndarray
+    speed_rpm: float
+    firing_method: str
+    ambiguity: str
+    band_hz: tuple
+    fs: float
+    channel: str
+    notes: list = field(default_factory=list)
+
+    @property
+    def n_cycles(self) -> int:
+        return int(self.cycles.shape[0])
+
+    @property
+    def n_harmonics(self) -> int:
+        return int(self.amplitude.size)
+
+    @property
+    def harmonics(self) -> np.ndarray:
+        """Harmonic numbers 1..n_harmonics of the 720-deg cycle."""
+        return np.arange(1, self.n_harmonics + 1)
+
+    @property
+    def amplitude_std(self) -> np.ndarray:
+        """Cycle-to-cycle std of each harmonic amplitude, shape (n_harmonics,)."""
+        return self.amplitude_cycles.std(axis=0, ddof=1)
+
+    def to_dict(self, *, with_cycles: bool = False) -> dict:
+        """Plain JSON-able dict (lists); per-cycle arrays only if ``with_cycles``."""
+        d = asdict(self)
+        skip = () if with_cycles else ("cycles", "amplitude_cycles", "phase_cycles")
+        out = {}
+        for k, v in d.items():
+            if k in skip:
+                continue
+            out[k] = v.tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else v)
+        out["n_cycles"] = self.n_cycles
+        return out
+
+
+def _same_fs(rec, names):
+    fs = {n: float(rec[n].fs) for n in names}
+    if len(set(fs.values())) > 1:
+        raise SignalError("fs mismatch between channels " + ", ".join(f"{n}={v:g} Hz" for n, v in fs.items())
+                          + "; resample them to one rate first")
+    sizes = {n: rec[n].data.size for n in names}
+    if len(set(sizes.values())) > 1:
+        raise SignalError("channels differ in length " + ", ".join(f"{n}={v}" for n, v in sizes.items())
+                          + "; they must cover the same samples")
+    return fs[names[0]]
+
+
+def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 1440,
+                      n_harmonics: int = 40, firing: str = "auto", channel: str = "accel",
+                      order: int = 4) -> EnvelopeFeatures:
+    """Squared-envelope features of a recording (seed section 3).
+
+    Parameters
+    ----------
+    rec : pistonslap.recording.Recording
+        Needs ``channel`` (default ``accel``) and ``tacho`` (once per
+        revolution at cylinder-1 TDC, so every other pulse starts a cycle);
+        optionally ``pressure_1`` and/or ``cam`` (once-per-cycle pulse at
+        firing TDC) to pick the firing stroke. All used channels must share
+        one ``fs`` and length.
+    band_hz : (float, float)
+        Band-pass edges (Hz), default the seed's common 400-3200 Hz.
+    samples_per_cycle : int
+        Crank-angle samples per 720-deg cycle (default 1440, 0.5 deg).
+    n_harmonics : int
+        Harmonics of the 720-deg cycle kept (default 40).
+    firing : {"auto", "pressure", "cam", "vibration", "assumed"}
+        Evidence for the firing TDC. ``"auto"``: ``pressure_1`` if present,
+        else ``cam``, else the vibration itself (ambiguity stated).
+        ``"assumed"``: the first pulse is firing TDC (for simulations that
+        start at it).
+    channel : str
+        Vibration channel name.
+    order : int
+        Butterworth order of the band-pass (applied forward-backward).
+
+    Returns
+    -------
+    EnvelopeFeatures
+
+    Raises
+    ------
+    SignalError, ConfigError, RecordingError
+        No tacho pulses, fewer than two cycles, fs mismatch, bad band, ...
+    """
+    check_choice("firing", firing, FIRING_METHODS)
+    spc = check_int("samples_per_cycle", samples_per_cycle, 8)
+    nh = check_int("n_harmonics", n_harmonics, 1)
+    if nh >= spc / 2:
+        raise ConfigError("n_harmonics", n_harmonics, f"< samples_per_cycle/2 = {spc // 2}")
+    acc = rec[channel]
+    rec["tacho"]  # clear error naming the channels present if it is missing
+    method = firing
+    if firing == "auto":
+        method = "pressure" if "pressure_1" in rec else ("cam" if "cam" in rec else "vibration")
+    evidence = {"pressure": "pressure_1", "cam": "cam"}.get(method)
+    names = [channel, "tacho"] + ([evidence] if evidence else [])
+    fs = _same_fs(rec, names)
+    band = check_band(band_hz, fs)
+
+    pulses = tacho_pulses(rec["tacho"].data, fs)
+    if pulses.size < 5:
+        raise SignalError(f"tacho: {pulses.size} pulse(s); need at least 5 (two 720-deg cycles)")
+    kw = {}
+    if method == "pressure":
+        kw["pressure"] = rec["pressure_1"].data
+    elif method == "cam":
+        kw["cam"] = rec["cam"].data
+    elif method == "vibration":
+        kw["vibration"] = acc.data
+        kw["band_hz"] = band
+    fp = firing_pulses(pulses, fs, **kw)
+
+    env2 = squared_envelope(bandpass(acc.data, fs, band, order))
+    ang = angular_resample(env2, fs, fp.all_pulses_s, spc, pulses_per_cycle=2, min_cycles=2)
+    mean, std = synchronous_average(ang.cycles)
+    amp, ph = two_cycle_harmonics(mean, nh)
+    amp_c, ph_c = two_cycle_harmonics(ang.cycles, nh)
+    _, _, rpm = speed_from_pulses(fp.all_pulses_s)
+    notes = []
+    nominal = float(getattr(rec, "speed_rpm", rpm))
+    if nominal > 0 and abs(rpm / nominal - 1) > 0.05:
+        notes.append(f"tacho speed {rpm:.1f} rpm differs from the recording's nominal "
+                     f"{nominal:.1f} rpm by more than 5%")
+    return EnvelopeFeatures(crank_deg=ang.crank_deg, cycles=ang.cycles, mean=mean, std=std,
+                            amplitude=amp, phase_deg=ph, amplitude_cycles=amp_c, phase_cycles=ph_c,
+                            speed_rpm=rpm, firing_method=fp.method, ambiguity=fp.ambiguity,
+                            band_hz=band, fs=fs, channel=channel, notes=notes)

@@ -1,0 +1,113 @@
+"""Run-to-run variation: measure it on normal recordings, apply it to simulations.
+
+The seed (section 5) found up to 5% variation between repeated measurements
+of one condition, took the standard deviation of the processed signals of
+normal-condition recordings, and applied it to the deterministic simulated
+envelopes to make several varied copies of each simulated case.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import ConfigError
+from ._checks import SignalError, check_int
+
+__all__ = ["feature_variation_std", "vary"]
+
+
+def feature_variation_std(features, groups=None, *, relative: bool = True, ddof: int = 1) -> np.ndarray:
+    """Per-feature run-to-run standard deviation.
+
+    Parameters
+    ----------
+    features : array_like, shape (n_recordings, n_features)
+        One row per normal-condition recording: harmonic amplitudes or a
+        squared envelope on crank angle.
+    groups : array_like, shape (n_recordings,), optional
+        Operating point of each row; the scatter is taken about each group's
+        own mean and pooled (root mean of the group variances, weighted by
+        their degrees of freedom), so speed/load differences do not count as
+        variation. Default: all rows one group.
+    relative : bool
+        Return the std divided by the magnitude of the (group) mean: the
+        coefficient of variation, which transfers from measured to
+        simulated levels (recommended; the seed's "up to 5%").
+    ddof : int
+        Delta degrees of freedom per group.
+
+    Returns
+    -------
+    std : ndarray, shape (n_features,)
+        Relative (dimensionless) or absolute (unit of the features).
+    """
+    F = np.asarray(features, dtype=float)
+    if F.ndim != 2:
+        raise SignalError(f"features: expected (n_recordings, n_features), got {F.shape}")
+    if not np.all(np.isfinite(F)):
+        raise SignalError("features contain NaN or infinite values")
+    g = np.zeros(F.shape[0], dtype=int) if groups is None else np.asarray(groups)
+    if g.shape != (F.shape[0],):
+        raise SignalError(f"groups: expected shape ({F.shape[0]},), got {g.shape}")
+    ss = np.zeros(F.shape[1])
+    dof = 0
+    for lab in np.unique(g):
+        Fg = F[g == lab]
+        if Fg.shape[0] <= ddof:
+            continue
+        dev = Fg - Fg.mean(axis=0)
+        if relative:
+            scale = np.abs(Fg.mean(axis=0))
+            dev = np.divide(dev, scale, out=np.zeros_like(dev), where=scale > 0)
+        ss += np.sum(dev ** 2, axis=0)
+        dof += Fg.shape[0] - ddof
+    if dof <= 0:
+        raise SignalError(f"need at least {ddof + 1} recordings of one operating point to measure variation")
+    return np.sqrt(ss / dof)
+
+
+def vary(x, std, n_copies: int, seed: int = 0, *, relative: bool = True,
+         nonnegative: bool = True, common: bool = False) -> np.ndarray:
+    """Make ``n_copies`` randomly varied copies of features or envelopes.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., n_features)
+        One case (n_features,) or several (n_cases, n_features).
+    std : float or array_like, shape (n_features,)
+        From :func:`feature_variation_std`; relative if ``relative``.
+    n_copies : int
+        Copies per case (the seed: 4).
+    seed : int
+        Seed of the Gaussian draws.
+    relative : bool
+        ``x * (1 + std * N(0,1))`` if True, else ``x + std * N(0,1)``.
+    nonnegative : bool
+        Clip at 0 (squared envelopes and amplitudes cannot be negative).
+    common : bool
+        One Gaussian draw per copy and case shared by all features (a gain
+        change of the whole envelope) instead of independent draws per
+        feature.
+
+    Returns
+    -------
+    copies : ndarray, shape (n_copies, ...) + x.shape
+        ``copies[i]`` is copy i of every case.
+    """
+    x = np.asarray(x, dtype=float)
+    s = np.asarray(std, dtype=float)
+    n_copies = check_int("n_copies", n_copies, 1)
+    if not np.all(np.isfinite(x)):
+        raise SignalError("x contains NaN or infinite values")
+    if not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ConfigError("std", std, "finite values >= 0")
+    try:
+        np.broadcast_shapes(s.shape, x.shape)
+    except ValueError:
+        raise SignalError(f"std of shape {s.shape} does not match x of shape {x.shape}") from None
+    rng = np.random.default_rng(seed)
+    if common:
+        z = rng.standard_normal((n_copies,) + x.shape[:-1] + (1,)) if x.ndim else rng.standard_normal(n_copies)
+    else:
+        z = rng.standard_normal((n_copies,) + x.shape)
+    out = x * (1.0 + s * z) if relative else x + s * z
+    return np.maximum(out, 0.0) if nonnegative else out

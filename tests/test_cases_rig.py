@@ -1,0 +1,92 @@
+"""Virtual rig: design counts, blind labels, and the measurement chain on a known signal."""
+import numpy as np
+import pytest
+
+from pistonslap.cases.rig import (MeasurementChain, apply_measurement_chain, expand_rig, load_rig,
+                                  rig_summary)
+from pistonslap.config import ConfigError, from_mapping, to_mapping
+from pistonslap.recording import Channel, Recording, read_truth
+from pistonslap.signal.tacho import tacho_pulses
+
+FS = 25600.0
+
+
+def test_rig_design_is_the_seed_test_set_plus_extras():
+    rig = load_rig("default")
+    cases = expand_rig(rig)
+    n = rig_summary(cases)
+    seed_design = [c for c in cases if c.labels["slap_cylinders"] == [1]
+                   and c.content["engine"]["clearance"]["factors"][0] in (3.0, 6.0)]
+    normal = [c for c in cases if c.labels["condition"] == "normal"]
+    assert len(seed_design) == 28 and len(normal) == 21 and len(seed_design) + len(normal) == 49
+    assert 0 < n["misfire"] < 21
+    # 28 across the nine operating points at both severities, 9/9/10 per speed as in the seed
+    assert {(c.speed_rpm, c.load_Nm, c.content["engine"]["clearance"]["factors"][0])
+            for c in seed_design} == {(s, q, f) for s in (1500.0, 2000.0, 3000.0)
+                                       for q in (50.0, 80.0, 110.0) for f in (3.0, 6.0)}
+    per_speed = [sum(c.speed_rpm == s for c in seed_design) for s in (1500.0, 2000.0, 3000.0)]
+    assert per_speed == [9, 9, 10]
+    # beyond the seed: other cylinders, and 4.5x / 8x
+    assert {c.labels["slap_cylinders"][0] for c in cases if c.labels["slap_cylinders"]} == {1, 2, 3, 4}
+    factors = {max(c.content["engine"]["clearance"]["factors"]) for c in cases}
+    assert {4.5, 8.0} <= factors
+    # every test has its own seed (own noise / combustion draws) and the rig's physics
+    assert len({c.content["seed"] for c in cases}) == len(cases)
+    e = cases[0].content["engine"]
+    assert e["piston"]["pin_offset"] > 0 and e["combustion"]["cov_peak_pressure"] > 0
+    assert e["thermal"]["piston_temp_rise_K"] != 0
+    # the index sees only what an experimenter knows
+    s = cases[0].summary()
+    assert set(s) == {"study", "speed_rpm", "load_Nm", "blind"}
+    assert [c.case_id for c in expand_rig(rig)] == [c.case_id for c in cases]
+
+
+def _sim_rec(speed=2000.0, n=int(0.3 * FS)):
+    t = np.arange(n) / FS
+    rev = t * speed / 60.0
+    tacho = np.where(rev % 1.0 < 0.01, 5.0, 0.0)          # ideal once-per-rev edge at TDC
+    accel = 20 * np.sin(2 * np.pi * 1200 * t) + 5 * np.sin(2 * np.pi * 12000 * t)
+    p = 1e5 + 2e6 * np.clip(np.cos(2 * np.pi * rev / 2), 0, None) ** 20
+    return Recording(speed, 80.0, "toyota_3sfe", "simulation",
+                     {"accel": Channel(accel, FS, "m/s^2", "acceleration"),
+                      "tacho": Channel(tacho, FS, "V", "tacho"),
+                      "pressure_1": Channel(p, FS, "Pa", "pressure", cylinder=1)},
+                     truth={"seed": 0})
+
+
+def test_measurement_chain_effects_and_seeding(tmp_path):
+    rec = _sim_rec()
+    chain = MeasurementChain()
+    m1 = apply_measurement_chain(rec, to_mapping(chain), seed=5)
+    m2 = apply_measurement_chain(rec, chain, seed=5)
+    m3 = apply_measurement_chain(rec, chain, seed=6)
+    assert m1.source == "measurement"
+    np.testing.assert_array_equal(m1["accel"].data, m2["accel"].data)
+    assert not np.array_equal(m1["accel"].data, m3["accel"].data)
+    # gain error at 1.2 kHz (in band), anti-alias filter removes most of 12 kHz
+    f = np.fft.rfftfreq(rec["accel"].data.size, 1 / FS)
+    A = np.abs(np.fft.rfft(m1["accel"].data)) / np.abs(np.fft.rfft(rec["accel"].data)).max()
+    A0 = np.abs(np.fft.rfft(rec["accel"].data)) / np.abs(np.fft.rfft(rec["accel"].data)).max()
+    i1, i2 = np.argmin(abs(f - 1200)), np.argmin(abs(f - 12000))
+    assert A[i1] == pytest.approx(A0[i1] * (1 + chain.accel_gain_error), rel=0.02)
+    assert A[i2] < 0.2 * A0[i2]
+    # the conditioned tacho still gives one pulse per rev, near TDC, with jitter
+    ideal = tacho_pulses(rec["tacho"].data, FS)
+    meas = tacho_pulses(m1["tacho"].data, FS)
+    assert len(meas) == len(ideal)
+    d = meas - ideal
+    assert np.all(np.abs(d) < 5e-4)          # within a few degrees at 2000 rpm
+    assert np.std(d) > 0                      # not a copy of the ideal edges
+    assert set(np.unique(m1["tacho"].data)) <= {0.0, chain.tacho_high_V}
+    # truth records the chain; Recording.read never shows it
+    path = m1.write(tmp_path / "m.h5")
+    assert read_truth(path)["measurement_chain"]["seed"] == 5
+    assert Recording.read(path).truth is None
+
+
+def test_chain_validation():
+    with pytest.raises(ConfigError) as e:
+        from_mapping(MeasurementChain, {"tacho_threshold_V": 9.0}, "chain")
+    assert "chain.tacho_threshold_V" in str(e.value)
+    with pytest.raises(ConfigError):
+        from_mapping(MeasurementChain, {"accel_noise_rms": -1}, "chain")

@@ -1,0 +1,175 @@
+"""Runner on the real engine model: kill and resume a real sweep process, failures
+recorded, Dask LocalCluster == local pool bit for bit, the rig makes measurements.
+
+Cases are tiny (1 recorded cycle, 1 warm-up, rigid bore) to keep this file fast.
+"""
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pistonslap.cases.runner import run_cases
+from pistonslap.cases.store import CaseStore
+from pistonslap.cases.study import expand_study, load_study
+from pistonslap.recording import Recording, read_truth
+
+TINY = """\
+name: tiny
+engine: toyota_3sfe
+block: null
+operating_points: {{speeds_rpm: [3000], loads_Nm: [80, 1500]}}
+simulation: {{cycles: 1, warmup_cycles: 1, fs: 25600.0}}
+seeds: [0]
+fault_states:
+{states}
+"""
+OK_STATES = ["  - {name: healthy, operating_points: [[3000, 80]]}",
+             "  - {name: slap_c1_x3, clearance_factors: [3, 1, 1, 1], operating_points: [[3000, 80]]}",
+             "  - {name: slap_c2_x6, clearance_factors: [1, 6, 1, 1], operating_points: [[3000, 80]]}",
+             "  - {name: misfire_c3, misfire: [3], operating_points: [[3000, 80]]}"]
+# a brake torque a 2 L engine cannot make: the case fails inside simulate, the study goes on
+BAD_STATE = "  - {name: impossible_load, operating_points: [[3000, 1500]]}"
+
+
+def _study(tmp_path, states, name="tiny.yaml"):
+    p = tmp_path / name
+    p.write_text(TINY.format(states="\n".join(states)))
+    return p
+
+
+def _done_lines(store):
+    return [json.loads(l) for l in Path(store, "index.jsonl").read_bytes().splitlines()
+            if l.strip().startswith(b"{") and l.endswith(b"}") and b'"done"' in l]
+
+
+def _sha(p):
+    return hashlib.sha256(Path(p).read_bytes()).hexdigest()
+
+
+def _sweep(study, store, *extra):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "pistonslap.cli", "sweep", str(study), "--store",
+                             str(store), "--workers", "1", "--no-progress", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env=env)
+
+
+def _wait_done(store, n, proc, timeout=150):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if (Path(store) / "index.jsonl").exists() and len(_done_lines(store)) >= n:
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"sweep ended early: {proc.returncode}\n{proc.stderr.read()}")
+        time.sleep(0.05)
+    raise AssertionError("timed out waiting for cases")
+
+
+def _reap(proc):
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)   # the group this test started (orphaned workers, if any)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=30)
+
+
+def test_kill_and_resume_real_sweep(tmp_path):
+    study = _study(tmp_path, OK_STATES)
+    store = tmp_path / "store"
+    ids = [c.case_id for c in expand_study(load_study(study))]
+    assert len(ids) == 4
+    # 1) SIGTERM after the first finished case: clean stop, exit 130
+    p = _sweep(study, store)
+    _wait_done(store, 1, p)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) == 130, p.stderr.read()
+    _reap(p)
+    first = {e["case_id"]: _sha(store / e["file"]) for e in _done_lines(store)}
+    assert 1 <= len(first) < 4
+    # 2) SIGKILL (no chance to clean up) after one more case
+    p = _sweep(study, store)
+    _wait_done(store, len(first) + 1, p)
+    os.kill(p.pid, signal.SIGKILL)
+    _reap(p)
+    # 3) re-run to completion
+    p = _sweep(study, store)
+    out, err = p.communicate(timeout=150)
+    assert p.returncode == 0, err
+    assert "already done" in err
+    done = _done_lines(store)
+    assert sorted(e["case_id"] for e in done) == sorted(ids)        # none repeated, none missing
+    for cid, h in first.items():                                     # finished cases untouched
+        assert _sha(store / "cases" / f"{cid}.h5") == h
+    for cid in ids:
+        rec = Recording.read(store / "cases" / f"{cid}.h5")
+        assert rec.source == "simulation" and rec.speed_rpm == 3000
+        assert read_truth(store / "cases" / f"{cid}.h5")["case"]["case_id"] == cid
+    assert not list((store / "cases").glob("*.tmp"))
+    # cases list / show through the CLI
+    r = subprocess.run([sys.executable, "-m", "pistonslap.cli", "cases", "list", "--store", str(store),
+                        "--where", "slap_cylinders=2", "--json"], capture_output=True, text=True)
+    rows = [json.loads(l) for l in r.stdout.splitlines()]
+    assert r.returncode == 0 and len(rows) == 1 and rows[0]["params"]["fault_state"] == "slap_c2_x6"
+    r = subprocess.run([sys.executable, "-m", "pistonslap.cli", "cases", "show", ids[0][:8], "--store",
+                        str(store)], capture_output=True, text=True)
+    assert r.returncode == 0 and "accel" in r.stdout
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("local")
+    study = load_study(_study(tmp, OK_STATES[:2] + [BAD_STATE]))
+    store = CaseStore(tmp / "store")
+    s = run_cases(expand_study(study), store, workers=2, progress=False)
+    return study, store, s
+
+
+def test_failed_case_is_recorded_and_study_goes_on(local_run):
+    study, store, s = local_run
+    assert (s.done, s.failed) == (2, 1)
+    (bad,) = store.query(status="failed")
+    assert bad["params"]["load_Nm"] == 1500 and bad["reason"]
+    # a re-run skips both the finished and the failed case
+    s2 = run_cases(expand_study(study), store, progress=False)
+    assert (s2.done, s2.failed, s2.skipped_done, s2.skipped_failed) == (0, 0, 2, 1)
+
+
+def test_dask_local_cluster_matches_local_pool_bit_for_bit(local_run, tmp_path):
+    study, store, _ = local_run
+    cases = [c for c in expand_study(study) if c.load_Nm == 80]
+    dstore = CaseStore(tmp_path / "dask")
+    s = run_cases(cases, dstore, backend="local-cluster", workers=2, progress=False)
+    assert (s.done, s.failed) == (2, 0)
+    for c in cases:
+        a = Recording.read(store.path_of(c.case_id))
+        b = Recording.read(dstore.path_of(c.case_id))
+        assert sorted(a.channels) == sorted(b.channels) and a.channels
+        for n in a.channels:
+            np.testing.assert_array_equal(a[n].data, b[n].data)
+            assert a[n].fs == b[n].fs
+
+
+def test_rig_case_is_a_blind_measurement(tmp_path):
+    from dataclasses import replace
+    from pistonslap.cases.rig import expand_rig, load_rig
+    rig = load_rig("default")
+    rig = replace(rig, simulation=replace(rig.simulation, cycles=1))
+    case = [c for c in expand_rig(rig, block=False) if c.labels["fault_state"] == "slap_c1_x6"
+            and c.speed_rpm == 3000][:1]
+    store = CaseStore(tmp_path / "rig")
+    s = run_cases(case, store, workers=1, progress=False)
+    assert s.done == 1, s.failures
+    path = store.path_of(case[0].case_id)
+    rec = Recording.read(path)
+    assert rec.source == "measurement" and "accel" in rec.channels and "tacho" in rec.channels
+    truth = read_truth(path)
+    assert truth["measurement_chain"]["accel_gain_error"] == rig.chain.accel_gain_error
+    index = (store.root / "index.jsonl").read_text()
+    assert "clearance" not in index and "slap" not in index         # fault only in /truth

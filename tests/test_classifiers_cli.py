@@ -1,0 +1,97 @@
+"""``pistonslap diagnose`` on synthetic HDF5 recordings through the real signal chain."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from pistonslap.classifiers import DiagnosisPipeline, FeatureSet
+from pistonslap.classifiers.synthetic import firing_slot
+from pistonslap.cli import main
+
+signal = pytest.importorskip("pistonslap.signal", reason="pistonslap.signal not available")
+synthetic = pytest.importorskip("pistonslap.signal.synthetic",
+                                reason="pistonslap.signal.synthetic not available")
+
+SETTINGS = {"band_hz": [400.0, 3200.0], "n_harmonics": 40, "firing": "auto"}
+COMBUSTION = [(40.0 + 180.0 * k, 3.0) for k in range(4)]
+
+
+def _rec(speed, load, ratio, cyl, seed, truth_note=None):
+    bursts = list(COMBUSTION)
+    if ratio > 1:
+        bursts.append((15.0 + 180.0 * firing_slot(cyl), 4.0 * (ratio - 1) * load / 80.0))
+    rec = synthetic.synthetic_recording(speed, duration_s=0.5, bursts=bursts, noise_std=0.5,
+                                        cam=True, amplitude_jitter=0.05, seed=seed, load_Nm=load)
+    if truth_note is not None:
+        rec.truth = {**rec.truth, "note": truth_note, "clearance_ratio": float(ratio)}
+    return rec
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    rows = []
+    seed = 0
+    for speed in (1500.0, 3000.0):
+        for load in (50.0, 110.0):
+            cases = [(r, c) for r in (3.0, 6.0) for c in (1, 2, 3, 4) for _ in range(2)]
+            cases += [(1.0, 0)] * 4
+            for ratio, cyl in cases:
+                seed += 1
+                f = signal.envelope_features(_rec(speed, load, ratio, cyl or 1, seed), **SETTINGS)
+                rows.append((f.amplitude, f.phase_deg, speed, load, ratio, cyl))
+    a, p, s, L, r, c = (np.array(v) for v in zip(*rows))
+    fs = FeatureSet(a, p, s, L, r, c, np.arange(len(r)))
+    pipe = DiagnosisPipeline(signal_settings=SETTINGS).fit(**fs.fit_kwargs())
+    return pipe.save(tmp_path_factory.mktemp("cls_cli") / "model")
+
+
+def test_diagnose_prints_one_json_object_per_recording(model_dir, tmp_path, capsys, monkeypatch):
+    slap = _rec(2000.0, 80.0, 6.0, 3, seed=1001, truth_note="a")
+    slap.write(tmp_path / "slap_a.h5")
+    # same signals, different truth: the output must not change
+    _rec(2000.0, 80.0, 6.0, 3, seed=1001, truth_note="b").write(tmp_path / "slap_b.h5")
+    _rec(1500.0, 80.0, 1.0, 1, seed=1002).write(tmp_path / "normal.h5")
+
+    opened = []
+    original = h5py.Group.__getitem__
+
+    def spy(self, name):
+        opened.append(str(name))
+        return original(self, name)
+
+    monkeypatch.setattr(h5py.Group, "__getitem__", spy)
+    import pistonslap.recording as recording
+    monkeypatch.setattr(recording, "read_truth", lambda *a, **k: pytest.fail("read_truth called"))
+
+    files = [str(tmp_path / n) for n in ("slap_a.h5", "slap_b.h5", "normal.h5")]
+    assert main(["diagnose", "--model", str(model_dir), *files]) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.strip().splitlines()
+    assert len(lines) == 3
+    out = [json.loads(line) for line in lines]
+    keys = ["recording", "slap", "p_slap", "cylinder", "severity", "clearance_ratio"]
+    assert all(list(o) == keys for o in out)
+    assert [o["recording"] for o in out] == files
+    a, b, normal = out
+    assert a["slap"] is True and isinstance(a["p_slap"], float) and a["p_slap"] >= 0.5
+    assert a["cylinder"] == 3
+    assert isinstance(a["severity"], float)
+    assert a["clearance_ratio"] == pytest.approx(6 * a["severity"])
+    assert {k: v for k, v in a.items() if k != "recording"} == \
+        {k: v for k, v in b.items() if k != "recording"}
+    assert normal["slap"] is False and normal["p_slap"] < 0.5
+    assert normal["cylinder"] is None and normal["severity"] is None
+    assert normal["clearance_ratio"] is None
+    assert not any("truth" in name for name in opened)
+    # 2000 rpm is rated by the 1500 rpm model, and the command says so
+    assert "nearest trained speed" in captured.err and "1500 rpm model" in captured.err
+
+
+def test_diagnose_errors_are_one_line_exit_2(model_dir, tmp_path, capsys):
+    assert main(["diagnose", "--model", str(tmp_path / "none"), "x.h5"]) == 2
+    err = capsys.readouterr().err
+    assert "no such model folder" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert main(["diagnose", "--model", str(model_dir), str(tmp_path / "missing.h5")]) == 2
+    assert "no such file" in capsys.readouterr().err

@@ -1,0 +1,156 @@
+"""Three-stage DiagnosisPipeline, its saved form, and the seed's training design."""
+import json
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+
+from pistonslap.classifiers import (PNN, DetectionMLP, DiagnosisPipeline, FeatureSet, ModelError,
+                                    SeverityMLP, build_seed_design, vary_features)
+from pistonslap.classifiers.synthetic import make_cases, make_grid
+from pistonslap.config import PistonslapError
+
+KEYS = {"slap", "p_slap", "cylinder", "severity", "clearance_ratio"}
+
+
+@pytest.fixture(scope="module")
+def train():
+    return make_grid(seed=1)
+
+
+@pytest.fixture(scope="module")
+def test_set():
+    return make_grid(clearance_ratios=(3.0, 4.5, 6.0, 8.0), loads_Nm=(60.0, 100.0), seed=7,
+                     n_variations=1)
+
+
+@pytest.fixture(scope="module")
+def pipe(train):
+    return DiagnosisPipeline(signal_settings={"band_hz": [400.0, 3200.0], "n_harmonics": 40}
+                             ).fit(**train.fit_kwargs())
+
+
+def test_pipeline_detects_locates_and_rates(pipe, test_set):
+    out = pipe.diagnose(test_set.amplitudes, test_set.phases_deg, test_set.speed_rpm,
+                        test_set.load_Nm)
+    assert len(out) == len(test_set) and all(set(o) == KEYS for o in out)
+    slap = np.array([o["slap"] for o in out])
+    assert np.array_equal(slap, test_set.y_slap == 1)
+    for o, cyl, ratio in zip(out, test_set.cylinder, test_set.clearance_ratio):
+        assert isinstance(o["slap"], bool) and isinstance(o["p_slap"], float)
+        if o["slap"]:
+            assert o["cylinder"] == cyl
+            assert o["clearance_ratio"] == pytest.approx(6 * o["severity"])
+            assert o["clearance_ratio"] == pytest.approx(ratio, rel=0.1)
+        else:
+            assert o["cylinder"] is None and o["severity"] is None and o["clearance_ratio"] is None
+
+
+def test_stages_report_every_row_and_the_speed_model(pipe, test_set):
+    st = pipe.stages(test_set.amplitudes, test_set.phases_deg, 2600.0, test_set.load_Nm)
+    assert all(v.shape == (len(test_set),) for v in st.values())
+    assert np.all(st["severity_model_rpm"] == 3000.0)
+
+
+def test_single_row_input(pipe, test_set):
+    one = pipe.diagnose(test_set.amplitudes[0], test_set.phases_deg[0], 2000.0, 80.0)
+    assert len(one) == 1 and one[0]["slap"] is True
+
+
+def test_save_load_round_trip_gives_identical_outputs(pipe, test_set, tmp_path):
+    pipe.save(tmp_path / "model")
+    assert sorted(p.name for p in (tmp_path / "model").iterdir()) == ["model.json", "weights.npz"]
+    loaded = DiagnosisPipeline.load(tmp_path / "model")
+    args = (test_set.amplitudes, test_set.phases_deg, test_set.speed_rpm, test_set.load_Nm)
+    assert loaded.diagnose(*args) == pipe.diagnose(*args)
+    a, b = loaded.stages(*args), pipe.stages(*args)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert loaded.signal_settings == {"band_hz": [400.0, 3200.0], "n_harmonics": 40}
+    assert loaded.get_params()["amplitude_harmonics"] == pipe.amplitude_harmonics
+    # saving again over the same folder works and still loads
+    loaded.save(tmp_path / "model")
+    assert DiagnosisPipeline.load(tmp_path / "model").diagnose(*args) == pipe.diagnose(*args)
+
+
+def test_load_refuses_missing_or_corrupt_models(pipe, tmp_path):
+    with pytest.raises(ModelError, match="no such model folder"):
+        DiagnosisPipeline.load(tmp_path / "nothing")
+    d = pipe.save(tmp_path / "m")
+    (d / "weights.npz").write_bytes((d / "weights.npz").read_bytes()[:-10])
+    with pytest.raises(ModelError, match="does not match"):
+        DiagnosisPipeline.load(d)
+    d = pipe.save(tmp_path / "m2")
+    (d / "model.json").write_text("{not json")
+    with pytest.raises(ModelError, match="not valid JSON"):
+        DiagnosisPipeline.load(d)
+    d = pipe.save(tmp_path / "m3")
+    meta = json.loads((d / "model.json").read_text())
+    del meta["stages"]["rater"]
+    (d / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="incomplete or corrupt"):
+        DiagnosisPipeline.load(d)
+    d = pipe.save(tmp_path / "m4")
+    (d / "weights.npz").unlink()
+    with pytest.raises(ModelError, match="weights.npz is missing"):
+        DiagnosisPipeline.load(d)
+    assert issubclass(ModelError, PistonslapError)
+
+
+def test_pipeline_params_and_validation(train):
+    p = DiagnosisPipeline(detector=DetectionMLP(hidden_layer_sizes=3), locator=PNN(rule="sum"),
+                          rater=SeverityMLP(by_cylinder=False), phase_harmonics=(1, 2, 3))
+    c = clone(p)
+    assert c.get_params()["locator__rule"] == "sum"
+    with pytest.raises(ValueError, match="harmonic numbers 1..40"):
+        clone(p).set_params(phase_harmonics=(0, 2)).fit(**train.fit_kwargs())
+    with pytest.raises(ValueError, match="one per row"):
+        kw = train.fit_kwargs()
+        kw["y_slap"] = kw["y_slap"][:-1]
+        clone(p).fit(**kw)
+    fitted = clone(p).fit(**train.fit_kwargs())
+    assert fitted.rater_.groups_ == [(1500.0, 0), (2000.0, 0), (3000.0, 0)]
+    with pytest.raises(ValueError, match="as trained"):
+        fitted.diagnose(train.amplitudes[:, :20], train.phases_deg[:, :20], 2000, 80)
+
+
+# ---------------------------------------------------------- training design
+def test_seed_design_is_288_slap_and_112_normal():
+    grid = [(s, L) for s in (1500.0, 2000.0, 3000.0) for L in (50.0, 80.0, 110.0)]
+    rows = [(s, L, r, c) for s, L in grid for r in (3.0, 6.0) for c in (1, 2, 3, 4)]
+    rows += [(s, L, 1.0, 0) for s, L in grid]
+    s, L, r, c = (np.array(v) for v in zip(*rows))
+    base = make_cases(s, L, r, np.where(c == 0, 1, c))
+    assert len(base) == 81
+    design = build_seed_design(base, seed=3)
+    assert (design.y_slap == 1).sum() == 288 and (design.y_slap == 0).sum() == 112
+    counts = np.bincount(design.case_id, minlength=81)
+    assert np.all(counts[:72] == 4)
+    assert sorted(counts[72:].tolist()) == [12] * 5 + [13] * 4
+    # variations differ from each other and from the base case, by about 5 %
+    first = design.amplitudes[design.case_id == 0]
+    assert np.unique(first, axis=0).shape[0] == 4
+    rel = np.abs(first / base.amplitudes[0] - 1)
+    assert 0.005 < rel.mean() < 0.08
+    assert set(design.cylinder[design.y_slap == 1]) == {1, 2, 3, 4}
+    assert set(design.cylinder[design.y_slap == 0]) == {0}
+    np.testing.assert_allclose(np.unique(design.y_severity[design.y_slap == 1]), [0.5, 1.0])
+    again = build_seed_design(base, seed=3)
+    np.testing.assert_array_equal(again.amplitudes, design.amplitudes)
+
+
+def test_vary_features_perturbs_the_complex_harmonic():
+    a, p = vary_features(np.ones((1, 40)), np.zeros((1, 40)), 2000, rel_std=0.05, seed=0)
+    assert a.shape == (2000, 40)
+    c = a * np.exp(1j * np.deg2rad(p)) - 1.0
+    assert np.sqrt(np.mean(np.abs(c) ** 2)) == pytest.approx(0.05, rel=0.05)
+    assert np.std(np.deg2rad(p)) == pytest.approx(0.05 / np.sqrt(2), rel=0.1)
+    a0, p0 = vary_features(np.ones((3, 4)), np.zeros((3, 4)), 2, rel_std=0.0)
+    np.testing.assert_array_equal(a0, 1.0)
+
+
+def test_feature_set_checks_rows():
+    with pytest.raises(ValueError, match="one per row"):
+        FeatureSet(np.ones((3, 40)), np.zeros((3, 40)), [1500, 1500], 80, 1, 0, 0)
+    with pytest.raises(ValueError, match="cylinder 1..4"):
+        FeatureSet(np.ones((1, 40)), np.zeros((1, 40)), 1500, 80, 3.0, 0, 0)

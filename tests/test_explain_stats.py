@@ -1,0 +1,160 @@
+"""Unit tests of explain's pure signal/statistics parts on cheap synthetic signals."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pistonslap.explain.features import FeatureSpec, align
+from pistonslap.explain.library import BlockMode, Parameter, SensorResonance, default_library
+from pistonslap.explain.locate import (CompareSettings, bonferroni_z, compare_all, find_regions,
+                                       significance_mask, _circular_span)
+from pistonslap.explain.pipeline import choose_fit_ops
+from pistonslap.recording import Channel, Recording
+
+FS = 25600.0
+
+
+def synth(speed_rpm=2000.0, n_cycles=6, impacts=((10.0, 1.0, 2000.0),), noise=0.02, seed=0,
+          cycle_jitter=0.0, gain=1.0):
+    """Accel: decaying 'impact' rings at fixed crank angles (deg, amplitude, Hz) + white noise.
+
+    Tacho: a 1 ms pulse at every revolution (crank 0 and 360 deg).
+    """
+    rng = np.random.default_rng(seed)
+    t_cyc = 120.0 / speed_rpm
+    n = int((n_cycles + 0.5) * t_cyc * FS)
+    t = np.arange(n) / FS
+    x = noise * rng.standard_normal(n)
+    for c in range(n_cycles + 1):
+        for deg, amp, f in impacts:
+            t0 = (c + deg / 720.0) * t_cyc + 0.002
+            a = amp * (1 + cycle_jitter * rng.standard_normal())
+            m = (t >= t0) & (t < t0 + 0.01)
+            tt = t[m] - t0
+            x[m] += a * np.sin(2 * np.pi * f * tt) * np.exp(-tt / 0.0015)
+    tacho = np.zeros(n)
+    for k in range(2 * n_cycles + 2):
+        t0 = 0.002 + k * t_cyc / 2
+        tacho[(t >= t0) & (t < t0 + 0.001)] = 5.0
+    return Recording(speed_rpm, 80.0, "synthetic", "measurement",
+                     {"accel": Channel(gain * x, FS, "m/s^2", "acceleration"),
+                      "tacho": Channel(tacho, FS, "V", "tacho")})
+
+
+def test_bonferroni_threshold_grows_with_tests():
+    z1 = bonferroni_z(0.05, 1)
+    assert z1 == pytest.approx(1.959964, abs=1e-5)
+    assert bonferroni_z(0.05, 1000) > bonferroni_z(0.05, 10) > z1
+
+
+def test_null_maps_rarely_significant():
+    rng = np.random.default_rng(1)
+    hits = 0
+    for _ in range(200):
+        z = rng.standard_normal((3, 5, 72))
+        mask, *_ = significance_mask(z, 0.05)
+        hits += bool(mask.any())
+    assert hits / 200 <= 0.1   # family-wise rate ~0.05
+
+
+def test_circular_span_wraps():
+    assert _circular_span([70, 71, 0, 1], 72) == (70, 4)
+    assert _circular_span([5, 6, 7], 72) == (5, 3)
+
+
+def test_align_shapes_and_energy_at_impact_angle():
+    rec = synth(impacts=((100.0, 1.0, 2000.0),))
+    spec = FeatureSpec()
+    a = align(rec, spec)
+    assert a.energy.shape[0] == len(spec.bands_for(FS))
+    assert a.energy.shape[2] == 72
+    assert a.n_cycles >= 5
+    band = 2  # 1600-3200 Hz holds the 2 kHz ring
+    w = int(np.argmax(a.mean_energy[band]))
+    # the ring starts at 100 deg and decays over a few ms (12 deg/ms at 2000 rpm)
+    assert 100.0 <= a.window_edges_deg[w] <= 130.0
+
+
+def test_gain_is_a_nuisance_and_extra_impact_is_located():
+    spec = FeatureSpec()
+    model = align(synth(seed=1), spec)
+    same = align(synth(seed=2, gain=1.7), spec)
+    comps = compare_all([same], [model], CompareSettings())
+    assert comps[0].gain == pytest.approx(1.7, rel=0.1)
+    regs = find_regions(comps, same.bands_hz, same.window_edges_deg)
+    assert regs == []
+    extra = align(synth(seed=3, impacts=((10.0, 1.0, 2000.0), (400.0, 0.5, 5000.0))), spec)
+    comps = compare_all([extra], [model], CompareSettings())
+    regs = find_regions(comps, extra.bands_hz, extra.window_edges_deg)
+    assert regs, "an extra impact must be located"
+    r = regs[0]
+    assert r.sign == 1
+    assert r.band_hz[0] <= 5000.0 <= r.band_hz[1]
+    assert r.crank_deg[0] <= 410.0 and r.crank_deg[1] >= 410.0
+    assert r.crank_deg[1] - r.crank_deg[0] <= 60.0
+
+
+def test_scatter_feature_sees_cycle_to_cycle_variation():
+    spec = FeatureSpec()
+    model = align(synth(seed=1, n_cycles=3), spec)
+    steady = compare_all([align(synth(seed=4, n_cycles=10), spec)], [model])
+    jitter = compare_all([align(synth(seed=5, n_cycles=10, cycle_jitter=0.5), spec)], [model])
+    assert np.max(np.abs(steady[0].scatter_z)) < 3
+    assert np.max(jitter[0].scatter_z) > 4
+
+
+def test_parameter_unit_mapping_roundtrip():
+    p = Parameter("k", "N/m", 1e3, 1e7, 1e5, scale="log")
+    assert p.to_unit(1e5) == pytest.approx(0.5)
+    assert p.from_unit(0.25) == pytest.approx(1e4)
+    q = Parameter("x", "m", -2.0, 2.0, 0.0)
+    assert q.from_unit(q.to_unit(1.3)) == pytest.approx(1.3)
+    with pytest.raises(Exception):
+        Parameter("bad", "1", 0.0, 1.0, 0.5, scale="log")
+
+
+def _gain_at(filter_fn, f):
+    t = np.arange(int(FS)) / FS
+    x = np.sin(2 * np.pi * f * t)
+    y = filter_fn(x)
+    return np.std(y[5000:]) / np.std(x[5000:])
+
+
+def test_sensor_resonance_response():
+    c = SensorResonance()
+    v = {"frequency_hz": 4000.0, "damping_ratio": 0.05}
+    fn = lambda x: c.filter(x, FS, v)
+    assert _gain_at(fn, 300.0) == pytest.approx(1.0, abs=0.02)
+    assert _gain_at(fn, 4000.0) == pytest.approx(1 / (2 * 0.05), rel=0.1)
+    assert _gain_at(fn, 10000.0) < 0.5
+
+
+def test_block_mode_response():
+    c = BlockMode()
+    v = {"frequency_hz": 2500.0, "damping_ratio": 0.02, "coupling": 3.0}
+    fn = lambda x: c.filter(x, FS, v)
+    assert _gain_at(fn, 2500.0) == pytest.approx(4.0, rel=0.05)
+    assert _gain_at(fn, 500.0) == pytest.approx(1.0, abs=0.1)
+    v["coupling"] = -0.5
+    assert _gain_at(fn, 2500.0) == pytest.approx(0.5, rel=0.05)
+
+
+def test_library_has_the_ten_named_candidates():
+    names = [c.name for c in default_library()]
+    for n in ("pin_offset", "pin_friction", "clearance", "ignition_timing", "combustion_variability",
+              "film_stiffness", "film_damping", "contact_stiffness", "block_mode", "sensor_resonance"):
+        assert n in names
+    for c in default_library():
+        for p in c.parameters:
+            assert p.lo < p.hi and p.unit
+
+
+def test_choose_fit_ops_spreads():
+    ops = [(s, l) for s in (1500, 2000, 3000) for l in (50, 80, 110)]
+    idx = choose_fit_ops(ops, 3)
+    assert len(idx) == 3 and len(set(idx)) == 3
+    chosen = [ops[i] for i in idx]
+    assert (2000, 80) in chosen
+    assert len({s for s, _ in chosen}) >= 2 and len({l for _, l in chosen}) >= 2

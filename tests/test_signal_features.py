@@ -1,0 +1,115 @@
+"""envelope_features on synthetic recordings with known burst angles."""
+import numpy as np
+import pytest
+
+from pistonslap.config import ConfigError
+from pistonslap.recording import Channel, Recording, RecordingError
+from pistonslap.signal import SignalError, envelope_features
+from pistonslap.signal.synthetic import synthetic_recording
+
+
+def _wrap(d):
+    return (np.asarray(d) + 180.0) % 360.0 - 180.0
+
+
+@pytest.mark.parametrize("evidence,start", [("pressure", 100.0), ("pressure", 400.0), ("cam", 100.0),
+                                            ("cam", 400.0), ("vibration", 100.0), ("vibration", 400.0)])
+def test_burst_crank_angle_is_recovered_whatever_the_first_pulse(evidence, start):
+    """The first tacho pulse is the exchange TDC (start 100) or the firing TDC (start 400)."""
+    rec = synthetic_recording(2000.0, 1.0, bursts=((15.0, 10.0), (375.0, 3.0)), start_deg=start,
+                              pressure=evidence == "pressure", cam=evidence == "cam", seed=1)
+    f = envelope_features(rec)
+    assert f.firing_method == evidence
+    assert f.crank_deg.shape == f.mean.shape == f.std.shape == (1440,)
+    assert f.crank_deg[0] == 0 and f.crank_deg[-1] == pytest.approx(720 - 0.5)
+    assert f.n_cycles >= 14 and f.cycles.shape == (f.n_cycles, 1440)
+    assert abs(f.crank_deg[np.argmax(f.mean)] - 15.0) <= 0.5
+    assert f.speed_rpm == pytest.approx(2000.0, rel=1e-4)
+    assert f.amplitude.shape == f.phase_deg.shape == (40,)
+    assert f.amplitude_cycles.shape == f.phase_cycles.shape == (f.n_cycles, 40)
+    assert "AMBIGUOUS" not in f.ambiguity
+    if evidence == "vibration":
+        assert "sensor is nearest cylinder 1" in f.ambiguity
+
+
+def test_quarter_cycle_move_steps_harmonic_phases_by_90k():
+    """A burst moved by 180 deg of crank (a quarter cycle) steps harmonic k by -90k deg."""
+    kw = dict(speed_rpm=1500.0, duration_s=1.2, pressure=True, noise_std=0.05, seed=2)
+    a = envelope_features(synthetic_recording(bursts=((20.0, 8.0),), **kw))
+    b = envelope_features(synthetic_recording(bursts=((200.0, 8.0),), **kw))
+    for k in range(1, 9):
+        assert _wrap(b.phase_deg[k - 1] - a.phase_deg[k - 1] + 90.0 * k) == pytest.approx(0, abs=1.0)
+    # and the absolute phase: a burst symmetric about 20 deg has phase -k*20/2 deg
+    assert np.allclose(_wrap(a.phase_deg[:8] + 10.0 * np.arange(1, 9)), 0, atol=1.0)
+    # the harmonic-4 phase (firing frequency) is the same after the move
+    assert abs(_wrap(b.phase_deg[3] - a.phase_deg[3])) < 1.0
+
+
+def test_cycle_scatter_is_the_noise_floor():
+    quiet = envelope_features(synthetic_recording(2000.0, 1.0, noise_std=0.02, seed=3, pressure=True))
+    noisy = envelope_features(synthetic_recording(2000.0, 1.0, noise_std=0.02, seed=3, pressure=True,
+                                                  amplitude_jitter=0.2))
+    # jittered bursts: per-cycle harmonic amplitudes scatter ~ 2 x 20% (squared envelope)
+    rel_q = quiet.amplitude_std[:10] / quiet.amplitude[:10]
+    rel_n = noisy.amplitude_std[:10] / noisy.amplitude[:10]
+    assert np.all(rel_q < 0.05) and np.all(rel_n > 0.2)
+    assert noisy.std.max() > 5 * quiet.std.max()
+    d = noisy.to_dict()
+    assert d["n_cycles"] == noisy.n_cycles and len(d["amplitude"]) == 40 and "cycles" not in d
+
+
+def test_without_evidence_the_ambiguity_is_stated():
+    rec = synthetic_recording(2000.0, 1.0, bursts=((200.0, 5.0), (560.0, 5.0)), seed=4)
+    f = envelope_features(rec)  # nothing in the first 60 deg after either TDC
+    assert f.firing_method == "vibration" and f.ambiguity.startswith("AMBIGUOUS")
+    g = envelope_features(rec, firing="assumed")
+    assert g.firing_method == "assumed" and "AMBIGUOUS" in g.ambiguity
+
+
+def test_speed_far_from_nominal_is_noted():
+    rec = synthetic_recording(2000.0, 1.0, pressure=True)
+    rec.speed_rpm = 3000.0
+    f = envelope_features(rec)
+    assert f.notes and "differs" in f.notes[0]
+
+
+def test_bad_recordings_get_clear_errors():
+    good = synthetic_recording(2000.0, 1.0, pressure=True)
+    # no tacho channel
+    rec = Recording(2000.0, 80.0, "x", "simulation", {"accel": good["accel"]})
+    with pytest.raises(RecordingError, match="no channel 'tacho'"):
+        envelope_features(rec)
+    # flat tacho: no pulses
+    flat = Channel(np.zeros(good["accel"].data.size), good["accel"].fs, "V", "tacho")
+    rec = Recording(2000.0, 80.0, "x", "simulation", {"accel": good["accel"], "tacho": flat})
+    with pytest.raises(SignalError, match="no tacho pulses"):
+        envelope_features(rec)
+    # fs mismatch between channels
+    t2 = Channel(good["tacho"].data, 2 * good["tacho"].fs, "V", "tacho")
+    rec = Recording(2000.0, 80.0, "x", "simulation", {"accel": good["accel"], "tacho": t2})
+    with pytest.raises(SignalError, match="fs mismatch"):
+        envelope_features(rec)
+    # fewer than two cycles (0.1 s at 2000 rpm = 1.67 rev)
+    short = synthetic_recording(2000.0, 0.1)
+    with pytest.raises(SignalError, match="need at least"):
+        envelope_features(short, firing="assumed")
+    # NaN samples never reach the chain: the recording refuses them
+    with pytest.raises(RecordingError, match="NaN"):
+        Recording(2000.0, 80.0, "x", "simulation",
+                  {"accel": Channel(np.r_[good["accel"].data[:-1], np.nan], 25600.0, "m/s^2", "acceleration")})
+    # options
+    with pytest.raises(ConfigError, match="band_hz"):
+        envelope_features(good, band_hz=(400, 13000))
+    with pytest.raises(ConfigError, match="firing"):
+        envelope_features(good, firing="guess")
+    with pytest.raises(ConfigError, match="n_harmonics"):
+        envelope_features(good, samples_per_cycle=64, n_harmonics=40)
+
+
+def test_round_trip_through_hdf5(tmp_path):
+    rec = synthetic_recording(1500.0, 1.0, cam=True, seed=6)
+    path = rec.write(tmp_path / "r.h5")
+    f1 = envelope_features(rec)
+    f2 = envelope_features(Recording.read(path))
+    np.testing.assert_allclose(f1.mean, f2.mean)
+    assert f2.firing_method == "cam"
