@@ -22,7 +22,6 @@ import argparse
 import statistics
 import time
 
-import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from pistonslap.signal import (angular_resample, bandpass, envelope_features, fast_kurtogram, firing_pulses,
@@ -87,9 +86,10 @@ def main(argv=None):
     for L, n, tb, tc, tk in rows:
         print(f"  {L:6.0f}s {n:9d} {tb * 1e3:8.1f}ms {tc * 1e3:8.1f}ms {tk * 1e3:8.1f}ms "
               f"{tc / c0:9.1f} {tk / k0:9.1f} {tk / n * 1e9:14.1f}")
-    per = [tk / n for _, n, _, _, tk in rows]
-    print(f"\n  kurtogram time per sample, longest / shortest: {per[-1] / per[0]:.2f} "
-          f"(1.0 = linear; length ratio {rows[-1][1] / n0:.0f})")
+    print()
+    for (La, na, _, ca, ka), (Lb, nb, _, cb, kb) in zip(rows[:-1], rows[1:]):
+        print(f"  {La:.0f} s -> {Lb:.0f} s ({nb / na:.0f}x samples): kurtogram time x{kb / ka:.2f}, "
+              f"chain x{cb / ca:.2f}; kurtogram time per sample x{(kb / nb) / (ka / na):.2f} (1.00 = linear)")
 
 
 if __name__ == "__main__":

@@ -119,7 +119,7 @@ def test_kill_and_resume_real_sweep(tmp_path):
     assert r.returncode == 0 and len(rows) == 1 and rows[0]["params"]["fault_state"] == "slap_c2_x6"
     r = subprocess.run([sys.executable, "-m", "pistonslap.cli", "cases", "show", ids[0][:8], "--store",
                         str(store)], capture_output=True, text=True)
-    assert r.returncode == 0 and "accel" in r.stdout
+    assert r.returncode == 0 and "tacho" in r.stdout and "pressure_1" in r.stdout
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +168,7 @@ def test_rig_case_is_a_blind_measurement(tmp_path):
     assert s.done == 1, s.failures
     path = store.path_of(case[0].case_id)
     rec = Recording.read(path)
-    assert rec.source == "measurement" and "accel" in rec.channels and "tacho" in rec.channels
+    assert rec.source == "measurement" and "tacho" in rec.channels and "pressure_1" in rec.channels
     truth = read_truth(path)
     assert truth["measurement_chain"]["accel_gain_error"] == rig.chain.accel_gain_error
     index = (store.root / "index.jsonl").read_text()

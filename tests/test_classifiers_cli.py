@@ -2,7 +2,6 @@
 import json
 
 import h5py
-import numpy as np
 import pytest
 
 from pistonslap.classifiers import DiagnosisPipeline, FeatureSet
@@ -39,9 +38,10 @@ def model_dir(tmp_path_factory):
             for ratio, cyl in cases:
                 seed += 1
                 f = signal.envelope_features(_rec(speed, load, ratio, cyl or 1, seed), **SETTINGS)
-                rows.append((f.amplitude, f.phase_deg, speed, load, ratio, cyl))
-    a, p, s, L, r, c = (np.array(v) for v in zip(*rows))
-    fs = FeatureSet(a, p, s, L, r, c, np.arange(len(r)))
+                rows.append((f, speed, load, ratio, cyl))
+    f, s, L, r, c = (list(v) for v in zip(*rows))
+    fs = FeatureSet.from_features(f, s, L, r, c)
+    assert fs.amplitudes.shape == (len(r), 40)
     pipe = DiagnosisPipeline(signal_settings=SETTINGS).fit(**fs.fit_kwargs())
     return pipe.save(tmp_path_factory.mktemp("cls_cli") / "model")
 

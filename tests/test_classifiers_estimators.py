@@ -172,6 +172,26 @@ def test_severity_rates_trained_levels_and_extrapolates(rater):
     assert sev[te.clearance_ratio == 4.5].mean() == pytest.approx(0.75, abs=0.03)
 
 
+def test_severity_amplitude_power_linearises_squared_envelope_features(train):
+    """Squared-envelope amplitudes grow with the square of the impacts: power 0.5 undoes it."""
+    s = (train.y_slap == 1) & (train.cylinder == 1)
+    te = make_grid(clearance_ratios=(4.5, 8.0), cylinders=(1,), normal=False, seed=5,
+                   n_variations=2)
+    ratio = {}
+    for power in (1.0, 0.5):
+        m = SeverityMLP(amplitude_power=power).fit(
+            train.amplitudes[s][:, AMP] ** 2, train.y_severity[s], speed_rpm=train.speed_rpm[s],
+            load_Nm=train.load_Nm[s])
+        sev = m.predict(te.amplitudes[:, AMP] ** 2, speed_rpm=te.speed_rpm, load_Nm=te.load_Nm)
+        ratio[power] = [np.mean(clearance_ratio_from_severity(sev[te.clearance_ratio == r])) / r
+                        for r in (4.5, 8.0)]
+    assert np.allclose(ratio[0.5], 1.0, atol=0.1)
+    assert abs(ratio[1.0][1] - 1) > abs(ratio[0.5][1] - 1)
+    with pytest.raises(ValueError, match="amplitude_power"):
+        SeverityMLP(amplitude_power=-1).fit(train.amplitudes[s][:, AMP], train.y_severity[s],
+                                            speed_rpm=2000, load_Nm=80)
+
+
 def test_severity_divides_by_load_and_picks_nearest_speed(rater, train):
     x = train.amplitudes[:4, AMP]
     cyl = np.full(4, 2)
@@ -213,9 +233,10 @@ def test_select_hidden_size_detection_table(train):
 
 def test_select_hidden_size_severity_with_context(train):
     s = (train.y_slap == 1) & (train.cylinder == 1)
-    table = select_hidden_size(SeverityMLP(max_iter=500), train.amplitudes[s][:, AMP], train.y_severity[s],
+    table = select_hidden_size(SeverityMLP(max_iter=500), train.amplitudes[s][:, AMP],
+                               train.y_severity[s],
                                sizes=[2, 8], cv=3, seed=1, speed_rpm=train.speed_rpm[s],
-                               load_Nm=train.load_Nm[s])
+                               load_Nm=train.load_Nm[s], groups=train.case_id[s])
     assert table.fold_fitness.shape == (2, 3)
     assert table.mean.max() < 0.05  # Eq. (6) on 0.5 / 1.0 targets
     spread = select_hidden_size(PNN(), train.phases_deg[train.y_slap == 1][:, PH],

@@ -147,6 +147,10 @@ def test_vary_features_perturbs_the_complex_harmonic():
     assert np.std(np.deg2rad(p)) == pytest.approx(0.05 / np.sqrt(2), rel=0.1)
     a0, p0 = vary_features(np.ones((3, 4)), np.zeros((3, 4)), 2, rel_std=0.0)
     np.testing.assert_array_equal(a0, 1.0)
+    a1, _ = vary_features(np.ones((1, 2)), np.zeros((1, 2)), 500, rel_std=[0.0, 0.1], seed=1)
+    assert np.all(a1[:, 0] == 1.0) and 0.03 < np.std(a1[:, 1]) < 0.1
+    with pytest.raises(ValueError, match="rel_std"):
+        vary_features(np.ones((1, 2)), np.zeros((1, 2)), 2, rel_std=-0.1)
 
 
 def test_feature_set_checks_rows():

@@ -97,3 +97,22 @@ def test_missing_pulse_and_nan_are_errors():
     v[7] = np.inf
     with pytest.raises(SignalError, match="NaN"):
         tacho_pulses(v, FS)
+
+
+def test_first_pulse_angle_shifts_the_cycle_start():
+    t, th = _runup(T=1.0, rpm0=1500.0, slope=0.0, start=-10.0)
+    pulses = tacho_pulses(5 * _edge_pulse(th, 360.0, 30.0, 3.0), FS)  # at crank 0, 360, ...
+    x = np.deg2rad(th)
+    # tell it the pulses are at 100 deg: cycles start 100 deg before a pulse
+    ang = angular_resample(x, FS, pulses, 720, first_pulse_deg=100.0, antialias=False)
+    first = np.rad2deg(ang.cycles[0, 0])
+    assert first == pytest.approx(720 - 100.0, abs=0.01)
+
+
+def test_one_sample_tacho_marks_are_found():
+    v = np.zeros(20000)
+    marks = np.arange(100, 20000, 1000)
+    v[marks] = 1.0
+    p = tacho_pulses(v, FS)
+    assert p.size == marks.size
+    np.testing.assert_allclose(p * FS, marks - 0.5)

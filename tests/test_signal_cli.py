@@ -1,7 +1,6 @@
 """pistonslap features / kurtogram commands."""
 import json
 
-import numpy as np
 import pytest
 
 from pistonslap.cli import main

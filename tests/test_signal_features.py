@@ -113,3 +113,14 @@ def test_round_trip_through_hdf5(tmp_path):
     f2 = envelope_features(Recording.read(path))
     np.testing.assert_allclose(f1.mean, f2.mean)
     assert f2.firing_method == "cam"
+
+
+@pytest.mark.parametrize("offset", [-25.0, 40.0])
+def test_tacho_offset_is_taken_out(offset):
+    rec = synthetic_recording(2000.0, 1.2, bursts=((15.0, 10.0),), pressure=True, tacho_offset_deg=offset, seed=8)
+    naive = envelope_features(rec)
+    f = envelope_features(rec, tacho_offset_deg=offset)
+    assert abs(f.crank_deg[np.argmax(f.mean)] - 15.0) <= 0.5
+    assert abs(naive.crank_deg[np.argmax(naive.mean)] - (15.0 - offset) % 720) <= 0.5
+    with pytest.raises(ConfigError, match="tacho_offset_deg"):
+        envelope_features(rec, tacho_offset_deg=400.0)

@@ -38,31 +38,24 @@ _BLOCKS: dict[str, object] = {}
 # ------------------------------------------------------------ case function ---
 
 def build_block(block: dict | None, engine):
-    """The block object handed to ``simulate(block=...)`` for a case's block content."""
+    """The block object handed to ``simulate(block=...)`` for a case's block content.
+
+    ``None`` -> a rigid bore (simulate's default; it has no accelerometer).
+    Built blocks are kept per process (and the reduced matrices on disk by
+    :mod:`pistonslap.fe_block.cache`), so a worker builds each block once.
+    """
     if block is None:
         return None
-    key = canonical_json(block["config"])
+    from ..config import from_mapping
+    from ..engine_model.kinematics import skirt_heights_at_tdc
+    from ..fe_block.block import FlexibleBlock
+    from ..fe_block.config import BlockConfig
+    layout = [engine.bore, engine.cylinder_spacing, engine.n_cylinders, list(skirt_heights_at_tdc(engine))]
+    key = canonical_json({"config": block["config"], "layout": layout})
     if key not in _BLOCKS:
-        from ..config import from_mapping
-        from ..fe_block.config import BlockConfig
-        from .. import fe_block
         cfg = from_mapping(BlockConfig, block["config"], "block")
-        builder = getattr(fe_block, "FlexibleBlock", None)
-        if builder is None:
-            raise ConfigError("block", block["name"], "null (pistonslap.fe_block has no FlexibleBlock yet)")
-        _BLOCKS[key] = _make_flexible_block(builder, cfg, engine)
+        _BLOCKS[key] = FlexibleBlock(cfg, engine, patch_heights_m=skirt_heights_at_tdc(engine))
     return _BLOCKS[key]
-
-
-def _make_flexible_block(builder, cfg, engine):
-    for name in ("from_config", "build"):
-        f = getattr(builder, name, None)
-        if f is not None:
-            try:
-                return f(cfg, engine=engine)
-            except TypeError:
-                return f(cfg, engine)
-    return builder(cfg, engine)
 
 
 def run_case(content: dict):

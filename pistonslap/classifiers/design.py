@@ -3,8 +3,10 @@
 The seed trained on 400 simulated, varied cases: 288 with piston slap
 (3 speeds x 3 loads x 2 clearances x 4 cylinders x 4 variations) and 112 with
 normal clearance. The seed does not say how its 112 normal cases split over
-conditions; :func:`build_seed_design` spreads them as evenly as it can over
-the normal base cases it is given (9 base cases -> 13, 13, 13, 13, 12, ...).
+conditions (the ``paper`` study chooses 28 normal-clearance cases, healthy
+and misfiring, x 4); :func:`build_seed_design` spreads them as evenly as it
+can over the normal base cases it is given (9 base cases -> 13, 13, 13, 13,
+12, ...).
 
 "For each simulated case, four variations were created" (seed section 5),
 applied to the simulated envelope signals with a spread measured on normal
@@ -105,6 +107,29 @@ class FeatureSet:
                 "y_severity": self.y_severity, "speed_rpm": self.speed_rpm,
                 "load_Nm": self.load_Nm}
 
+    @classmethod
+    def from_features(cls, features, speed_rpm, load_Nm, clearance_ratio, cylinder,
+                      case_id=None):
+        """Rows from :class:`pistonslap.signal.EnvelopeFeatures`, one per recording.
+
+        Parameters
+        ----------
+        features : sequence of EnvelopeFeatures
+            Their ``amplitude`` and ``phase_deg`` become the rows.
+        speed_rpm, load_Nm, clearance_ratio, cylinder : scalar or sequence
+            Labels (nominal operating point; clearance ratio 1 and cylinder
+            0 for normal cases).
+        case_id : sequence of int, optional
+            Base case of each row (default: each row its own case).
+        """
+        features = list(features)
+        if not features:
+            raise ValueError("features: got none; allowed: at least one EnvelopeFeatures")
+        a = np.vstack([f.amplitude for f in features])
+        p = np.vstack([f.phase_deg for f in features])
+        return cls(a, p, speed_rpm, load_Nm, clearance_ratio, cylinder,
+                   np.arange(len(features)) if case_id is None else case_id)
+
     @staticmethod
     def concatenate(sets):
         """Stack several feature sets row-wise."""
@@ -121,9 +146,12 @@ def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0):
     amplitudes, phases_deg : ndarray, shape (n, n_harmonics)
     n_variations : int
         Copies per row.
-    rel_std : float, default=0.05
+    rel_std : float or ndarray, shape (n_harmonics,), default=0.05
         RMS of the complex multiplicative perturbation (0.05 = the seed's
-        "up to 5 %").
+        "up to 5 %"); per harmonic e.g. from
+        :func:`pistonslap.signal.feature_variation_std` of measured normal
+        amplitudes. (:func:`pistonslap.signal.vary` varies amplitudes only;
+        this also moves the phases, by the same relative amount.)
     seed : int
 
     Returns
@@ -133,13 +161,15 @@ def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0):
     """
     if int(n_variations) < 1:
         raise ValueError(f"n_variations: got {n_variations!r}; allowed: >= 1")
-    if not rel_std >= 0:
-        raise ValueError(f"rel_std: got {rel_std!r}; allowed: >= 0")
+    rel = np.asarray(rel_std, dtype=float)
+    if not np.all(np.isfinite(rel)) or np.any(rel < 0) or rel.ndim > 1:
+        raise ValueError(f"rel_std: got {rel_std!r}; allowed: a number >= 0 or one per harmonic")
     rng = np.random.default_rng(seed)
     a = np.repeat(np.asarray(amplitudes, dtype=float), n_variations, axis=0)
     p = np.repeat(np.asarray(phases_deg, dtype=float), n_variations, axis=0)
     c = a * np.exp(1j * np.deg2rad(p))
-    delta = (rng.standard_normal(c.shape) + 1j * rng.standard_normal(c.shape)) * (rel_std / np.sqrt(2))
+    delta = rng.standard_normal(c.shape) + 1j * rng.standard_normal(c.shape)
+    delta *= rel / np.sqrt(2)
     c = c * (1.0 + delta)
     return np.abs(c), np.rad2deg(np.angle(c))
 
@@ -155,8 +185,10 @@ def build_seed_design(base, n_slap=SEED_N_SLAP, n_normal=SEED_N_NORMAL, rel_std=
 
     Slap base cases (``clearance_ratio > 1``) and normal base cases are each
     replicated with :func:`vary_features` so that there are ``n_slap`` and
-    ``n_normal`` varied rows, spread as evenly as possible (the paper study's
-    72 slap cases x 4 = 288; 9 normal cases -> 112 as 13 x 4 + 12 x 5).
+    ``n_normal`` varied rows, spread as evenly as possible (the ``paper``
+    study's 72 slap and 28 normal-clearance cases: 4 copies each; with only
+    the 9 healthy cases, 112 = 4 x 13 + 5 x 12). Pass ``None`` to keep rows
+    that were already varied (e.g. by :func:`pistonslap.signal.vary`).
 
     Parameters
     ----------
@@ -165,7 +197,7 @@ def build_seed_design(base, n_slap=SEED_N_SLAP, n_normal=SEED_N_NORMAL, rel_std=
         the base row index).
     n_slap, n_normal : int
         Varied rows wanted; ``None`` keeps that class's rows as they are.
-    rel_std : float
+    rel_std : float or ndarray, shape (n_harmonics,)
         See :func:`vary_features`.
     seed : int
 

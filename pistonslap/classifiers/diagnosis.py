@@ -16,6 +16,14 @@ Saved models are a folder with two files:
 Both are written to temporary files and renamed into place, weights first;
 the checksum ties the pair together, so a folder caught half-written or
 mixed from two saves is refused on loading rather than silently used.
+
+Typical use (training rows from simulation only)::
+
+    base = FeatureSet.from_features(features, speed_rpm, load_Nm, ratio, cylinder)
+    design = build_seed_design(base)            # 288 slap + 112 normal rows
+    settings = {"band_hz": [400.0, 3200.0], "n_harmonics": 40}
+    pipe = DiagnosisPipeline(signal_settings=settings).fit(**design.fit_kwargs())
+    pipe.save("model")                          # then: pistonslap diagnose --model model x.h5
 """
 from __future__ import annotations
 
@@ -189,7 +197,8 @@ class DiagnosisPipeline(BaseEstimator):
         y_sev = np.asarray(y_severity, dtype=float).ravel()
         for name, v in (("y_slap", y_slap), ("y_cylinder", y_cyl), ("y_severity", y_sev)):
             if v.size != A.shape[0]:
-                raise ValueError(f"{name}: got {v.size} values; allowed: one per row ({A.shape[0]})")
+                raise ValueError(f"{name}: got {v.size} values; allowed: one per row "
+                                 f"({A.shape[0]})")
         if not np.isin(y_slap, (0, 1)).all():
             raise ValueError("y_slap: allowed: 0 (normal) and 1 (slap) only")
         if not (0 < float(self.threshold) < 1):
@@ -345,7 +354,8 @@ class DiagnosisPipeline(BaseEstimator):
                              f"{meta.get('format') if isinstance(meta, dict) else meta!r}; "
                              f"allowed: {MODEL_FORMAT!r}")
         if meta.get("version") != MODEL_VERSION:
-            raise ModelError(f"{where}: model version {meta.get('version')!r}; allowed: {MODEL_VERSION}")
+            raise ModelError(f"{where}: model version {meta.get('version')!r}; "
+                             f"allowed: {MODEL_VERSION}")
         blob = wz.read_bytes()
         if hashlib.sha256(blob).hexdigest() != meta.get("weights_sha256"):
             raise ModelError(f"{where}: weights.npz does not match model.json (corrupt, or "

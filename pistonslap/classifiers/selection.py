@@ -51,11 +51,14 @@ class SelectionTable:
                 for v, m, s, ff in zip(self.values, self.mean, self.std, self.fold_fitness)]
 
 
-def _outputs(est, X, context):
-    """What Eq. (6) compares: the continuous slap output for binary classifiers."""
-    if is_classifier(est) and hasattr(est, "predict_proba") and len(est.classes_) == 2:
-        return est.predict_proba(X)[:, 1]
-    return est.predict(X, **context) if context else est.predict(X)
+def _score(est, X, y, context):
+    """Eq. (6) on the continuous output (binary classifiers: P(classes_[1]));
+    for classifiers of more than two classes, the error rate."""
+    if is_classifier(est):
+        if hasattr(est, "predict_proba") and len(est.classes_) == 2:
+            return fitness(est.predict_proba(X)[:, 1], y == est.classes_[1])
+        return float(np.mean(est.predict(X) != y))
+    return fitness(est.predict(X, **context) if context else est.predict(X), y)
 
 
 def select_hidden_size(estimator, X, y, sizes, cv=5, seed=0, *, groups=None,
@@ -89,7 +92,12 @@ def select_hidden_size(estimator, X, y, sizes, cv=5, seed=0, *, groups=None,
     Returns
     -------
     SelectionTable
-        ``.best`` is the chosen value; ``.rows()`` the table.
+        ``.best`` is the chosen value; ``.rows()`` the table. Scores are
+        Eq. (6) on the held-out rows, on the continuous output for the
+        detector (as the seed) and the severity MLPs; for classifiers of more
+        than two classes (the PNN) they are the error rate instead, since
+        Eq. (6) on cylinder numbers would count a 1-for-4 mix-up three times
+        a 1-for-2 one.
     """
     X = np.asarray(X, dtype=float)
     y = np.asarray(y)
@@ -118,6 +126,5 @@ def select_hidden_size(estimator, X, y, sizes, cv=5, seed=0, *, groups=None,
         for j, (tr, te) in enumerate(splits):
             est = clone(estimator).set_params(**{param: v})
             est.fit(X[tr], y[tr], **{k: c[tr] for k, c in context.items()})
-            out = _outputs(est, X[te], {k: c[te] for k, c in context.items()})
-            table[i, j] = fitness(out, y[te])
+            table[i, j] = _score(est, X[te], y[te], {k: c[te] for k, c in context.items()})
     return SelectionTable(param, values, table)

@@ -61,8 +61,8 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
     """One log-sigmoid/linear MLP per speed (optionally per speed and cylinder).
 
     Inputs of each row are divided by its load in N m (the seed found the
-    amplitude growth roughly linear in load), optionally raised to
-    ``amplitude_power``, then scaled to [-1, 1] with the
+    amplitude growth roughly linear in load), after optionally raising them
+    to ``amplitude_power``, then scaled to [-1, 1] with the
     minimum and maximum of that speed group's training rows. The output layer
     is linear (MATLAB ``purelin``; scikit-learn ``MLPRegressor`` with
     ``activation="logistic"``), so outputs extrapolate beyond the trained
@@ -89,11 +89,12 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         Nominal speeds to group training rows by (each row goes to the
         nearest). None: the distinct training speeds rounded to 1 rpm.
     amplitude_power : float, default=1.0
-        Inputs are ``(X / load_Nm) ** amplitude_power``. 1 is the seed. The
-        squared envelope is quadratic in the vibration, so where impacts grow
-        linearly with clearance its harmonic amplitudes grow quadratically;
-        0.5 makes such inputs linear again, which the log-sigmoid layer
-        extrapolates much better (see the tests and benchmark).
+        Inputs are ``X ** amplitude_power / load_Nm``; 1 is the seed. The
+        squared envelope is quadratic in the vibration: where the impacts
+        grow linearly with clearance and load, its harmonic amplitudes grow
+        quadratically, and 0.5 makes the inputs linear in both again, which
+        is what dividing by load assumes and what the log-sigmoid layer
+        extrapolates best.
     by_cylinder : bool, default=False
         Train one model per (speed, cylinder); the cylinder (from the
         localisation stage) then picks the model. The seed used per speed
@@ -126,12 +127,11 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         p = self.amplitude_power
         if not (np.isscalar(p) and np.isfinite(p) and p > 0):
             raise ValueError(f"amplitude_power: got {p!r}; allowed: a finite number > 0")
-        Xl = X / load[:, None]
         if p == 1:
-            return Xl
-        if np.any(Xl < 0):
+            return X / load[:, None]
+        if np.any(X < 0):
             raise ValueError("X: amplitude_power != 1 needs amplitudes >= 0")
-        return Xl ** p
+        return X ** p / load[:, None]
 
     def _nearest(self, speeds, speed_rpm):
         return speeds[np.argmin(np.abs(speed_rpm[:, None] - speeds[None, :]), axis=1)]

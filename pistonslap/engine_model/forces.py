@@ -144,78 +144,45 @@ def symbolic_connector_function(mbs, p: ForceLawParams):
                                       itemTypeName="ObjectConnectorCartesianSpringDamper")
 
 
-# -- one generalized force per piston (rigid block) ---------------------------
-# With a rigid block the walls do not move, so the 4 skirt forces of a piston
-# can be one ObjectGenericODE2 on the piston node (x, y, phi at its centre of
-# gravity): 1 force element per piston instead of 4 connectors, which cuts
-# the Newton residual and Jacobian cost. The law and geometry are the same.
+# -- coordinate connectors (rigid block) --------------------------------------
+# With a rigid block the walls do not move, and the lateral position of a skirt
+# point is, for small tilt, a linear combination of the piston node's
+# coordinates: x_s = x + l_x - l_y phi (error l_x phi^2 / 2 < 0.1 um for
+# |phi| < 2 mrad). An ObjectConnectorCoordinateSpringDamperExt with
+# factor1 = -side on x, factor0 = -side l_y on phi and offset = -clearance
+# then has displacement - offset = gap, so the same scalar law applies. It is much
+# cheaper per evaluation than a Cartesian connector (scalar in, scalar out).
 
-@dataclass(frozen=True)
-class SkirtPoint:
-    """A skirt contact point: position relative to the piston's centre of gravity (m), wall side and x."""
-    lx: float
-    ly: float
-    side: float     #: +1 major (+x wall), -1 minor
-    wall_x: float   #: m, x of the wall
-
-
-def _point_kinematics(q, qt, ref, pt, cos, sin):
-    x, phi = ref[0] + q[0], ref[2] + q[2]
-    c, s = cos(phi), sin(phi)
-    sx = x + c * pt.lx - s * pt.ly
-    svx = qt[0] - qt[2] * (s * pt.lx + c * pt.ly)
-    gap = pt.side * (pt.wall_x - sx)
-    rate = -pt.side * svx
-    arm = -(s * pt.lx + c * pt.ly)      # d sx / d phi
-    return gap, rate, arm
-
-
-def python_piston_force_function(p: ForceLawParams, points, ref):
-    """Plain-Python ``forceUserFunction`` of an ObjectGenericODE2 on one piston node: [Fx, Fy, Mz]."""
+def python_coordinate_function(p: ForceLawParams):
+    """Plain-Python ``springForceUserFunction`` of ObjectConnectorCoordinateSpringDamperExt."""
     law = python_connector_function(p)
-    pts = tuple(points)
-    ref = tuple(float(v) for v in ref)
 
-    def uf(mbs, t, itemNumber, q, q_t):
-        fx = 0.0
-        mz = 0.0
-        for pt in pts:
-            gap, rate, arm = _point_kinematics(q, q_t, ref, pt, math.cos, math.sin)
-            f = -law(None, t, itemNumber, [gap, 0, 0], [rate, 0, 0], None, None, None)[0]
-            fpx = -pt.side * f                  # repulsive: pushes the piston away from its wall
-            fx += fpx
-            mz += fpx * arm
-        return [fx, 0.0, mz]
+    def uf(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset, velocityOffset,
+           dynamicFrictionForce, staticFrictionOffsetForce, exponentialDecayStatic,
+           viscousFrictionFactor, frictionProportionalZone):
+        # Exudyn passes the displacement without the offset subtracted
+        return law(mbs, t, itemNumber, [displacement - offset, 0, 0], [velocity, 0, 0], None, None, None)[0]
     return uf
 
 
-def _symbolic_piston_source(p: ForceLawParams, points, ref):
+def symbolic_coordinate_function(mbs, p: ForceLawParams):
+    """Compiled (symbolic) version of :func:`python_coordinate_function`; keep the result alive."""
     import exudyn as exu
+    from exudyn.advancedUtilities import CreateSymbolicUserFunction
     esym = exu.symbolic
     kf, cf, ge, gf = p.film_stiffness, p.film_damping, p.engage_gap, p.full_gap
     kc, a, ve = p.contact_stiffness, p.restitution_factor, p.v_eps
     inv = 1.0 / (ge - gf)
-    pts = tuple(points)
-    ref = tuple(float(v) for v in ref)
 
-    def forceUserFunction(mbs, t, itemNumber, q, q_t):
-        fx = 0.0 * q[0]
-        mz = 0.0 * q[0]
-        for pt in pts:
-            gap, rate, arm = _point_kinematics(q, q_t, ref, pt, esym.cos, esym.sin)
-            s = esym.min(esym.max((gap - gf) * inv, 0.0), 1.0)
-            film = (1.0 - s * s * (3.0 - 2.0 * s)) * (kf * (ge - gap) - cf * rate)
-            d = esym.max(-gap, 0.0)
-            contact = kc * (1.0 - a * esym.tanh(2.5 * rate / ve)) * d * esym.sqrt(d)
-            fpx = -pt.side * (film + contact)
-            fx = fx + fpx
-            mz = mz + fpx * arm
-        return [fx, 0.0 * fx, mz]
-    return forceUserFunction
-
-
-def symbolic_piston_force_function(mbs, p: ForceLawParams, points, ref):
-    """Compiled (symbolic) version of :func:`python_piston_force_function`; keep the result alive."""
-    from exudyn.advancedUtilities import CreateSymbolicUserFunction
-    return CreateSymbolicUserFunction(mbs, _symbolic_piston_source(p, points, ref), "forceUserFunction",
-                                      itemTypeName="ObjectGenericODE2")
+    def springForceUserFunction(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset,
+                                velocityOffset, dynamicFrictionForce, staticFrictionOffsetForce,
+                                exponentialDecayStatic, viscousFrictionFactor, frictionProportionalZone):
+        g = displacement - offset       # Exudyn passes it without the offset subtracted
+        gd = velocity
+        s = esym.min(esym.max((g - gf) * inv, 0.0), 1.0)
+        film = (1.0 - s * s * (3.0 - 2.0 * s)) * (kf * (ge - g) - cf * gd)
+        d = esym.max(-g, 0.0)
+        contact = kc * (1.0 - a * esym.tanh(2.5 * gd / ve)) * d * esym.sqrt(d)
+        return -(film + contact)
+    return CreateSymbolicUserFunction(mbs, springForceUserFunction, "springForceUserFunction",
+                                      itemTypeName="ObjectConnectorCoordinateSpringDamperExt")

@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import ConfigError, check_choice, check_positive, check_range
-from .forces import (ForceLawParams, SkirtPoint, python_connector_function, python_piston_force_function,
-                     skirt_force, symbolic_connector_function, symbolic_piston_force_function)
+from .forces import (ForceLawParams, python_connector_function, python_coordinate_function, skirt_force,
+                     symbolic_connector_function, symbolic_coordinate_function)
 from .kinematics import skirt_heights_at_tdc, slider_state
 
 PATCH_POINTS = ("top_major", "bottom_major", "top_minor", "bottom_minor")
@@ -54,9 +54,10 @@ class ModelOptions:
     cylinders : subset of cylinders to model (1-based); None = all
     speed_mode : None = ``engine.crank.speed_mode``; "prescribed" or "driven"
     skirt_elements : "connectors" (one CartesianSpringDamper per skirt point to the
-        block's patch marker; needed for a flexible block), "per_piston" (one
-        ObjectGenericODE2 per piston with the same 4-point law; rigid block
-        only, ~2x faster), "auto" = per_piston for a rigid block
+        block's patch marker; exact tilt kinematics; needed for a flexible
+        block), "coordinate" (one coordinate spring-damper per skirt point on
+        the piston's x and tilt coordinates, small-tilt kinematics; rigid
+        block only, cheaper), "auto" = coordinate for a rigid block
     newton_relative_tolerance, newton_contractivity : modified-Newton settings
         (a Jacobian update is forced when an iteration contracts the residual
         less than ``newton_contractivity``; see the benchmark for the costs)
@@ -77,7 +78,7 @@ class ModelOptions:
         check_choice("rod", self.rod, ("real", "lumped"))
         if self.speed_mode is not None:
             check_choice("speed_mode", self.speed_mode, ("prescribed", "driven"))
-        check_choice("skirt_elements", self.skirt_elements, ("auto", "connectors", "per_piston"))
+        check_choice("skirt_elements", self.skirt_elements, ("auto", "connectors", "coordinate"))
         check_positive("newton_relative_tolerance", self.newton_relative_tolerance)
         check_range("newton_contractivity", self.newton_contractivity, 0, 1, lo_open=True, hi_open=True)
 
@@ -167,8 +168,8 @@ class CrankTrainModel:
         from ..fe_block.interface import RigidBlock
         elements = options.skirt_elements
         if elements == "auto":
-            elements = "per_piston" if isinstance(block, RigidBlock) else "connectors"
-        if elements == "per_piston" and not isinstance(block, RigidBlock):
+            elements = "coordinate" if isinstance(block, RigidBlock) else "connectors"
+        if elements == "coordinate" and not isinstance(block, RigidBlock):
             raise ConfigError("skirt_elements", elements, "'connectors' for a non-rigid block")
         self.skirt_elements = elements
         self._exu, self._eii = exu, eii
@@ -225,7 +226,10 @@ class CrankTrainModel:
         if self.skirt_elements == "connectors":
             force_uf = (symbolic_connector_function(mbs, self.law) if symbolic
                         else python_connector_function(self.law))
-            self._keep.append(force_uf)
+        else:
+            force_uf = (symbolic_coordinate_function(mbs, self.law) if symbolic
+                        else python_coordinate_function(self.law))
+        self._keep.append(force_uf)
 
         self.nPiston, self.oPinJoint, self.lGas, self.connectors = {}, {}, {}, {}
         self.pin_friction = {}
@@ -270,17 +274,16 @@ class CrankTrainModel:
                     mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, mk]))
             else:
                 r = eng.bore / 2.0 - clearance
-                if self.skirt_elements == "per_piston":
-                    pts = []
+                if self.skirt_elements == "coordinate":
+                    mX = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=0))
+                    mPhi = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=2))
                     for pt in PATCH_POINTS:
                         side = 1.0 if pt.endswith("major") else -1.0
                         h = eng.piston.skirt_top_above_pin if pt.startswith("top") else eng.piston.skirt_bottom_above_pin
-                        pts.append(SkirtPoint(side * r, h - cg, side, side * eng.bore / 2.0))
-                    ref = [0.0, y_cg, 0.0]
-                    uf = (symbolic_piston_force_function(mbs, self.law, pts, ref) if symbolic
-                          else python_piston_force_function(self.law, pts, ref))
-                    self._keep.append(uf)
-                    mbs.AddObject(eii.ObjectGenericODE2(nodeNumbers=[nP], forceUserFunction=uf))
+                        # displacement - offset = -side (x - l_y phi) + clearance = gap (small tilt)
+                        self.connectors[(cyl, pt)] = mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
+                            markerNumbers=[mPhi, mX], factor0=-side * (h - cg),
+                            factor1=-side, offset=-clearance, springForceUserFunction=force_uf))
                 for pt in (PATCH_POINTS if self.skirt_elements == "connectors" else ()):
                     side = 1.0 if pt.endswith("major") else -1.0
                     h = eng.piston.skirt_top_above_pin if pt.startswith("top") else eng.piston.skirt_bottom_above_pin
@@ -345,18 +348,24 @@ class CrankTrainModel:
         mu_r = self.engine.pin.friction_coefficient * self.engine.pin.pin_radius
         OVT = exu.OutputVariableType
         if self.speed_mode == "prescribed":
-            # the crank angle is a function of time: tabulate the gas force at every step's end
-            n_steps_max = None
+            # the crank angle is a function of time: tabulate the gas force at every step's
+            # end (the pre-step function receives the end time of the step it precedes)
             self._table = None
             w = self.omega
 
             def table_for(n):
-                t_end = (np.arange(n) + 1) * h
+                t_end = np.arange(n) * h
                 return np.stack([self._gas_force(c, np.degrees(w * t_end)) for c in self.cylinders], 1)
             self._table_for = table_for
         nCrank = self.nCrank
+        self._progress = None
 
         def pre_step(mbs_, t):
+            if self._progress is not None:
+                cb, every, n_all = self._progress
+                i = int(round(t / h))
+                if i % every == 0:
+                    cb(min(i / n_all, 1.0))
             if self.speed_mode == "prescribed":
                 i = int(round(t / h))
                 row = self._table[min(i, self._table.shape[0] - 1)]
@@ -365,7 +374,7 @@ class CrankTrainModel:
             else:
                 q = mbs_.GetNodeOutput(nCrank, OVT.Coordinates)[2]
                 qd = mbs_.GetNodeOutput(nCrank, OVT.Coordinates_t)[2]
-                th = math.degrees(q + qd * h)
+                th = math.degrees(q + qd * h)          # state is at the step's start
                 for cyl, lg in loads:
                     mbs_.SetLoadParameter(lg, "loadVector", [0.0, -float(self._gas_force(cyl, th)[0]), 0.0])
             for cyl, ofr, oj in friction:
@@ -382,6 +391,7 @@ class CrankTrainModel:
         n = int(round(end_time_s / h))
         if self.speed_mode == "prescribed":
             self._table = self._table_for(n + 2)
+        self._progress = (progress, max(n // 50, 1), n) if progress is not None else None
         accel_period = accel_period_s
         if accel_period is not None:
             self.handles.add_sensors(mbs, accel_period)
@@ -401,7 +411,7 @@ class CrankTrainModel:
         ss.solution.sensors.writePeriod = h
         ss.displayComputationTime = False
         ss.displayStatistics = False
-        ss.linearSolverType = getattr(exu.LinearSolverType, __import__("os").environ.get("LSOLVER","EXUdense"))
+        ss.linearSolverType = exu.LinearSolverType.EXUdense
         t0, c0 = time.perf_counter(), time.process_time()
         ok = exu.SolveDynamic(mbs, ss, storeSolver=True)
         wall = time.perf_counter() - t0
@@ -453,8 +463,12 @@ class CrankTrainModel:
                     h = (eng.piston.skirt_top_above_pin if pt.startswith("top")
                          else eng.piston.skirt_bottom_above_pin) - cg
                     lx, ly = side * r, h
-                    sx = x + c * lx - s * ly
-                    svx = vx - wphi * (s * lx + c * ly)
+                    if self.skirt_elements == "coordinate":     # the small-tilt kinematics it uses
+                        sx = x + lx - ly * phi
+                        svx = vx - ly * wphi
+                    else:
+                        sx = x + c * lx - s * ly
+                        svx = vx - wphi * (s * lx + c * ly)
                     if (cyl, pt) in self.sWall:
                         sp, sv = self.sWall[(cyl, pt)]
                         wx, wvx = get(sp)[keep, 1], get(sv)[keep, 1]

@@ -100,7 +100,7 @@ def _scatter(energy: np.ndarray, loud: np.ndarray, noise=None):
     """Std over cycles of ln E in the windows ``loud`` (bool (n_bands, n_windows)) and its dof.
 
     ``noise`` (n_bands,): additive noise energy; the log-energy variance it
-    causes by itself (about ``2 N / E`` per window) is removed.
+    causes by itself (about ``4 N / E`` per window: the signal x noise cross term) is removed.
     """
     n = energy.shape[1]
     if n < 2:
@@ -110,7 +110,7 @@ def _scatter(energy: np.ndarray, loud: np.ndarray, noise=None):
     var = le.var(axis=1, ddof=1)                    # (n_bands, n_windows)
     if noise is not None:
         m = np.maximum(energy.mean(axis=1), tiny)
-        var = np.maximum(var - 2.0 * noise[:, None] / m, 0.0)
+        var = np.maximum(var - 4.0 * noise[:, None] / m, 0.0)
     s = np.sqrt(np.array([var[b][loud[b]].mean() if loud[b].any() else 0.0
                           for b in range(energy.shape[0])]))
     dof = (n - 1) * np.maximum(loud.sum(axis=1) / 4.0, 1.0)  # neighbouring windows correlate

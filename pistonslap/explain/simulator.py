@@ -60,12 +60,23 @@ def job_key(job: SimJob, st: SimSettings) -> str:
     payload = {"v": _CACHE_VERSION, "engine": _engine_mapping(job.engine),
                "speed_rpm": float(job.speed_rpm), "load_Nm": float(job.load_Nm),
                "cycles": int(job.cycles), "warmup": int(st.warmup_cycles), "fs": float(st.fs),
-               "block": st.block, "step_s": st.step_s, "seed": int(job.seed)}
+               "block": _block_id(st.block), "step_s": st.step_s, "seed": int(job.seed)}
     text = json.dumps(payload, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 _BLOCKS: dict = {}
+
+
+def _block_id(spec) -> str | None:
+    """A stable identity for the cache key (a path/name, or a built block's cache file)."""
+    if spec is None or isinstance(spec, str):
+        return spec
+    for attr in ("cache_path", "name"):
+        v = getattr(spec, attr, None)
+        if v is not None:
+            return f"{type(spec).__name__}:{Path(str(v)).name}"
+    return type(spec).__name__
 
 
 def _block(spec, engine):

@@ -55,8 +55,10 @@ class BlockMesh:
     maxh_bore: float = 0.012     # on the bore faces
     maxh_sensor: float = 0.010   # around each accelerometer
     order: int = 2
+    grading: float = 0.3         # netgen size grading (0..1; larger = coarser away from small features)
 
     def __post_init__(self):
+        check_range("grading", self.grading, 0.0, 1.0, lo_open=True)
         check_positive("maxh", self.maxh)
         check_positive("maxh_bore", self.maxh_bore)
         check_positive("maxh_sensor", self.maxh_sensor)

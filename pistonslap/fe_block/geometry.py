@@ -111,7 +111,7 @@ def mesh_block(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_cylinde
     for i in range(n_cylinders):
         shape.faces[f"bore{i + 1}"].maxh = cfg.mesh.maxh_bore
     geo = OCCGeometry(shape)
-    mp = meshing.MeshingParameters(maxh=cfg.mesh.maxh)
+    mp = meshing.MeshingParameters(maxh=cfg.mesh.maxh, grading=cfg.mesh.grading)
     if sensor_points is not None:
         for p in np.atleast_2d(sensor_points):
             for dx in (-1, 0, 1):  # a small cluster so the refinement covers a patch

@@ -89,8 +89,8 @@ class _Factor:
         if b.ndim == 2:
             return np.column_stack([self.solve(c) for c in b.T]) if b.shape[1] else b.copy()
         self._b.FV().NumPy()[:] = b
-        with self._ngs.TaskManager():
-            self._x.data = self._inv * self._b
+        # no TaskManager here: entering it costs ~70 ms per call, far more than a solve
+        self._x.data = self._inv * self._b
         return self._x.FV().NumPy().copy()
 
 
@@ -111,7 +111,7 @@ def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400) -> Re
     k = 40
     while True:
         k = min(k, max_modes, ni - 2)
-        w2, phi = spla.eigsh(Kii, k=k, M=Mii, sigma=0.0, OPinv=op, which="LM")
+        w2, phi = spla.eigsh(Kii, k=k, M=Mii, sigma=0.0, OPinv=op, which="LM", tol=1e-10)
         order = np.argsort(w2)
         w2, phi = w2[order], phi[:, order]
         f = np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi)

@@ -17,6 +17,7 @@ from scipy.interpolate import CubicSpline
 from scipy.ndimage import map_coordinates
 from scipy.signal import butter, sosfiltfilt
 
+from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs, check_int
 from .tacho import check_pulses
 
@@ -52,7 +53,7 @@ class AngularSignal:
 
 
 def angular_resample(x, fs: float, pulse_times_s, samples_per_cycle: int = 1440, *,
-                     pulses_per_cycle: int = 2, min_cycles: int = 2,
+                     pulses_per_cycle: int = 2, first_pulse_deg: float = 0.0, min_cycles: int = 2,
                      antialias: bool = True) -> AngularSignal:
     """Resample a time signal to ``samples_per_cycle`` points per 720-deg cycle.
 
@@ -63,13 +64,17 @@ def angular_resample(x, fs: float, pulse_times_s, samples_per_cycle: int = 1440,
     fs : float
         Sampling frequency (Hz).
     pulse_times_s : array_like, shape (n_pulses,)
-        Pulse times (s); the first marks crank 0 deg of the first cycle,
-        pulse k is at ``k * 720 / pulses_per_cycle`` deg.
+        Pulse times (s); pulse k is at crank angle
+        ``first_pulse_deg + k * 720 / pulses_per_cycle`` deg.
     samples_per_cycle : int
         Samples per 720-deg cycle (integer, never rounded from a rate).
     pulses_per_cycle : int
         Pulses per 720-deg cycle: 2 for a once-per-revolution tacho, 1 for
         firing-TDC pulses only.
+    first_pulse_deg : float
+        Crank angle of the first pulse (deg, 0 = cylinder-1 firing TDC).
+        With 0 the first cycle starts at the first pulse; otherwise cycles
+        start at the first crank 0 inside the pulse span.
     min_cycles : int
         Fewer complete cycles than this raise SignalError.
     antialias : bool
@@ -87,20 +92,29 @@ def angular_resample(x, fs: float, pulse_times_s, samples_per_cycle: int = 1440,
     min_cycles = check_int("min_cycles", min_cycles, 1)
     t = check_pulses(pulse_times_s)
     duration = (x.size - 1) / fs
-    t = t[(t >= 0) & (t <= duration)]
-    n_cycles = (t.size - 1) // ppc
+    if not np.isfinite(first_pulse_deg):
+        raise ConfigError("first_pulse_deg", first_pulse_deg, "a finite crank angle in deg")
+    keep = (t >= 0) & (t <= duration)
+    k0 = int(np.argmax(keep)) if keep.any() else 0
+    t = t[keep]
+    theta = first_pulse_deg + (k0 + np.arange(t.size)) * (CYCLE_DEG / ppc)
+    if t.size < 2:
+        raise SignalError(f"{t.size} tacho pulse(s) inside the signal; need at least {min_cycles} cycles")
+    m0 = int(np.ceil(theta[0] / CYCLE_DEG - 1e-9))
+    m1 = int(np.floor(theta[-1] / CYCLE_DEG + 1e-9))
+    n_cycles = m1 - m0
     if n_cycles < min_cycles:
-        raise SignalError(f"{n_cycles} complete 720-deg cycle(s) between the pulses in the signal; "
+        raise SignalError(f"{max(n_cycles, 0)} complete 720-deg cycle(s) between the pulses in the signal; "
                           f"need at least {min_cycles}")
-    t = t[: n_cycles * ppc + 1]
-    theta = np.arange(t.size) * (CYCLE_DEG / ppc)
     # time as a smooth function of angle; not-a-knot end conditions
     spline = CubicSpline(theta, t) if t.size >= 4 else None
-    grid = np.arange(n_cycles * spc) * (CYCLE_DEG / spc)
+    grid = m0 * CYCLE_DEG + np.arange(n_cycles * spc) * (CYCLE_DEG / spc)
     ts = spline(grid) if spline is not None else np.interp(grid, theta, t)
     if np.any(np.diff(ts) <= 0):
         raise SignalError("tacho: pulse times give a non-monotonic angle; check the pulses")
-    cycle_dur = t[ppc::ppc] - t[:-ppc:ppc]
+    edges = spline(m0 * CYCLE_DEG + CYCLE_DEG * np.arange(n_cycles + 1)) if spline is not None else \
+        np.interp(m0 * CYCLE_DEG + CYCLE_DEG * np.arange(n_cycles + 1), theta, t)
+    cycle_dur = np.diff(edges)
     angular_rate = spc / cycle_dur.min()  # samples per second at the fastest cycle
     if antialias and angular_rate < fs:
         sos = butter(8, 0.4 * angular_rate, fs=fs, output="sos")

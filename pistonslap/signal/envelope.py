@@ -7,6 +7,7 @@ magnitude (power units), then average over cycles on crank angle.
 from __future__ import annotations
 
 import numpy as np
+from scipy.fft import next_fast_len
 from scipy.signal import butter, hilbert, sosfiltfilt
 
 from ._checks import SignalError, as_signal, check_band, check_fs, check_int
@@ -66,7 +67,8 @@ def squared_envelope(x) -> np.ndarray:
         In the square of the signal's unit (power units).
     """
     x = as_signal(x, "x", min_len=2, complex_ok=True)
-    z = x if np.iscomplexobj(x) else hilbert(x)
+    # pad to a fast FFT length: an awkward (e.g. prime) length is slow
+    z = x if np.iscomplexobj(x) else hilbert(x, next_fast_len(x.size))[: x.size]
     return np.abs(z) ** 2
 
 

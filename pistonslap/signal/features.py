@@ -124,7 +124,7 @@ def _same_fs(rec, names):
 
 def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 1440,
                       n_harmonics: int = 40, firing: str = "auto", channel: str = "accel",
-                      order: int = 4) -> EnvelopeFeatures:
+                      order: int = 4, tacho_offset_deg: float = 0.0) -> EnvelopeFeatures:
     """Squared-envelope features of a recording (seed section 3).
 
     Parameters
@@ -150,6 +150,10 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         Vibration channel name.
     order : int
         Butterworth order of the band-pass (applied forward-backward).
+    tacho_offset_deg : float
+        Crank angle (deg) at which the tacho pulse occurs relative to
+        cylinder-1 TDC (0 for the seed's set-up). Must be within
+        (-360, 360); the firing choice still looks at the pulses themselves.
 
     Returns
     -------
@@ -189,7 +193,10 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
     fp = firing_pulses(pulses, fs, **kw)
 
     env2 = squared_envelope(bandpass(acc.data, fs, band, order))
-    ang = angular_resample(env2, fs, fp.all_pulses_s, spc, pulses_per_cycle=2, min_cycles=2)
+    if not (np.isfinite(tacho_offset_deg) and -360 < tacho_offset_deg < 360):
+        raise ConfigError("tacho_offset_deg", tacho_offset_deg, "a crank angle in (-360, 360) deg")
+    ang = angular_resample(env2, fs, fp.all_pulses_s, spc, pulses_per_cycle=2, min_cycles=2,
+                           first_pulse_deg=float(tacho_offset_deg) % 720.0)
     mean, std = synchronous_average(ang.cycles)
     amp, ph = two_cycle_harmonics(mean, nh)
     amp_c, ph_c = two_cycle_harmonics(ang.cycles, nh)

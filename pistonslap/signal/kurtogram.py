@@ -46,39 +46,51 @@ def _filters():
     return h, g, (h1, h2, h3)
 
 
+def _kurt_rows(X: np.ndarray) -> np.ndarray:
+    """Kurtosis of each row: normalised fourth moment minus 3 (real) or 2 (complex).
+
+    A null row (all zero, or energy below machine epsilon) gives 0, as in
+    Antoni's code.
+    """
+    X = X - X.mean(axis=-1, keepdims=True)
+    p2 = np.abs(X) ** 2
+    e = p2.mean(axis=-1)
+    k4 = (p2 ** 2).mean(axis=-1)
+    ok = e >= np.finfo(float).eps
+    k = np.zeros(e.shape)
+    k[ok] = k4[ok] / e[ok] ** 2 - (2.0 if np.iscomplexobj(X) else 3.0)
+    return k
+
+
 def _kurt(x: np.ndarray) -> float:
-    """Normalised fourth moment minus 3 (real) or 2 (complex); 0 for a null band."""
-    if x.size == 0 or not np.any(x):
+    """Kurtosis of one subband (see :func:`_kurt_rows`); 0 for an empty band."""
+    if x.size == 0:
         return 0.0
-    x = x - x.mean()
-    e = np.mean(np.abs(x) ** 2)
-    if e < np.finfo(float).eps:
-        return 0.0
-    k = np.mean(np.abs(x) ** 4) / e ** 2
-    return float(k - (2.0 if np.iscomplexobj(x) else 3.0))
+    return float(_kurt_rows(x[None, :])[0])
 
 
 def _fir_decimate(h: np.ndarray, x: np.ndarray, q: int, phase: int) -> np.ndarray:
-    """``lfilter(h, 1, x)[phase::q]`` computed polyphase (only the kept outputs)."""
-    n_out = len(range(phase, x.size, q))
-    pad = np.zeros(q - phase, dtype=x.dtype)
-    return upfirdn(h, np.concatenate([pad, x]), 1, q)[1:1 + n_out]
+    """``lfilter(h, 1, x, axis=-1)[..., phase::q]`` computed polyphase (kept outputs only)."""
+    n = x.shape[-1]
+    n_out = len(range(phase, n, q))
+    pad = np.zeros(x.shape[:-1] + (q - phase,), dtype=x.dtype)
+    return upfirdn(h, np.concatenate([pad, x], axis=-1), 1, q, axis=-1)[..., 1:1 + n_out]
 
 
 def _split2(x: np.ndarray):
-    """Binary split: (low, high) halves, each decimated by 2, natural order."""
+    """Binary split of each row: (low, high) halves, each decimated by 2, natural order."""
     h, g, _ = _filters()
-    n = x.size
+    n = x.shape[-1]
     a = _fir_decimate(h, x, 2, 1)  # MATLAB a(2:2:N)
     d = _fir_decimate(g, x, 2, 1)
     # (-1)^k with k from 1 (MATLAB indexing): shifts the mirrored upper half
     # back to positive frequencies so deeper splits stay in natural order.
-    d = d * np.where(np.arange(1, d.size + 1) % 2 == 1, -1.0, 1.0)
-    return a[: n // 2], d[: n // 2]
+    d = d * np.where(np.arange(1, d.shape[-1] + 1) % 2 == 1, -1.0, 1.0)
+    return a[..., : n // 2], d[..., : n // 2]
 
 
 def _split3(x: np.ndarray):
-    """Split into thirds, each decimated by 3 (leaves of the tree)."""
+    """Split each row into thirds, each decimated by 3 (leaves of the tree)."""
     _, _, hs = _filters()
     return [_fir_decimate(hk, x, 3, 2) for hk in hs]  # MATLAB a(3:3:N)
 
@@ -158,7 +170,9 @@ def _grid(x: np.ndarray, nlevel: int) -> np.ndarray:
     """Fill the (2*nlevel, 3*2**nlevel) kurtosis grid, level by level.
 
     Row of binary level L (L >= 1) is 2L - 1; the thirds of binary level L
-    (level L + log2 3) are row 2L + 2, for L = 0 .. nlevel - 2.
+    (level L + log2 3) are row 2L + 2, for L = 0 .. nlevel - 2. All nodes of
+    one level have the same length, so a level is one 2-D array (one row per
+    node, in frequency order) and is filtered in one call.
     """
     h, g, _ = _filters()
     ncol = 3 * 2 ** nlevel
@@ -167,22 +181,16 @@ def _grid(x: np.ndarray, nlevel: int) -> np.ndarray:
     # MATLAB drops length(h)-1 samples of the low branch and the thirds and
     # length(g)-1 of the high branch (filter start-up transients).
     drop_h, drop_g = h.size - 1, g.size - 1
-    nodes = [x]
+    nodes = x[None, :]
     for lev in range(nlevel):
         if lev <= nlevel - 2:
-            width = ncol // (3 * 2 ** lev)
-            for i, node in enumerate(nodes):
-                for k, sub in enumerate(_split3(node)):
-                    c0 = (3 * i + k) * width
-                    grid[2 * lev + 2, c0:c0 + width] = _kurt(sub[drop_h:])
-        children = []
-        width = ncol // 2 ** (lev + 1)
-        for i, node in enumerate(nodes):
-            a, d = _split2(node)
-            grid[2 * lev + 1, (2 * i) * width:(2 * i + 1) * width] = _kurt(a[drop_h:])
-            grid[2 * lev + 1, (2 * i + 1) * width:(2 * i + 2) * width] = _kurt(d[drop_g:])
-            children += [a, d]
-        nodes = children
+            thirds = _split3(nodes)  # 3 arrays (n_nodes, m)
+            k3 = np.stack([_kurt_rows(t[:, drop_h:]) for t in thirds], axis=1).ravel()  # node-major
+            grid[2 * lev + 2, :] = np.repeat(k3, ncol // k3.size)
+        a, d = _split2(nodes)
+        k2 = np.stack([_kurt_rows(a[:, drop_h:]), _kurt_rows(d[:, drop_g:])], axis=1).ravel()
+        grid[2 * lev + 1, :] = np.repeat(k2, ncol // k2.size)
+        nodes = np.stack([a, d], axis=1).reshape(-1, a.shape[-1])  # children in frequency order
     return np.maximum(grid, 0.0)
 
 
@@ -212,8 +220,9 @@ def band_envelope(x, fs: float, level: float, fc_hz: float):
     x = x - x.mean()
     third = abs(level - round(level)) > 1e-6
     lev2 = int(round(level - np.log2(3))) if third else int(round(level))
-    if lev2 < 0:
-        raise SignalError(f"level {level!r} is not a level of the 1/3-binary tree")
+    if lev2 < 0 or abs(lev2 + (np.log2(3) if third else 0.0) - level) > 1e-6:
+        raise SignalError(f"level {level!r} is not a level of the 1/3-binary tree "
+                          "(0, 1, log2(3), 2, 1+log2(3), ...)")
     bw_norm = 2.0 ** (-(level + 1))
     f_norm = fc_hz / fs
     if not (0 <= f_norm <= 0.5):

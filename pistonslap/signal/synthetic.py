@@ -36,7 +36,8 @@ def synthetic_recording(speed_rpm: float = 2000.0, duration_s: float = 2.0, fs: 
                         bursts=((15.0, 10.0),), resonance_hz: float = 2000.0, burst_sigma_s: float = 3e-4,
                         noise_std: float = 0.1, slope_rpm_per_s: float = 0.0, start_deg: float = 100.0,
                         pressure: bool = False, cam: bool = False, tacho_V: float = 5.0,
-                        amplitude_jitter: float = 0.0, seed: int = 0, load_Nm: float = 80.0) -> Recording:
+                        amplitude_jitter: float = 0.0, seed: int = 0, load_Nm: float = 80.0,
+                        tacho_offset_deg: float = 0.0) -> Recording:
     """A recording with bursts at known crank angles.
 
     Parameters
@@ -66,6 +67,8 @@ def synthetic_recording(speed_rpm: float = 2000.0, duration_s: float = 2.0, fs: 
         Relative cycle-to-cycle std of burst amplitudes.
     seed : int
         Seed of the noise and jitter.
+    tacho_offset_deg : float
+        Crank angle (deg) of the tacho pulse after cylinder-1 TDC.
 
     Returns
     -------
@@ -94,7 +97,7 @@ def synthetic_recording(speed_rpm: float = 2000.0, duration_s: float = 2.0, fs: 
     ramp = 3.0  # deg of crank; linear edge so the 50% crossing is exactly at TDC
     channels = {
         "accel": Channel(acc, fs, "m/s^2", "acceleration", cylinder=1, location="synthetic block"),
-        "tacho": Channel(tacho_V * _edge_pulse(theta, 360.0, 30.0, ramp), fs, "V", "tacho"),
+        "tacho": Channel(tacho_V * _edge_pulse(theta - tacho_offset_deg, 360.0, 30.0, ramp), fs, "V", "tacho"),
     }
     if pressure:
         c = np.mod(theta + 360.0, 720.0) - 360.0  # (-360, 360] around firing TDC
@@ -103,7 +106,7 @@ def synthetic_recording(speed_rpm: float = 2000.0, duration_s: float = 2.0, fs: 
     if cam:
         channels["cam"] = Channel(tacho_V * _edge_pulse(theta, 720.0, 20.0, ramp), fs, "V", "cam")
     truth = {"burst_deg": [float(b[0]) for b in bursts], "burst_amplitude": [float(b[1]) for b in bursts],
-             "start_deg": float(start_deg), "slope_rpm_per_s": float(slope_rpm_per_s),
+             "start_deg": float(start_deg), "tacho_offset_deg": float(tacho_offset_deg), "slope_rpm_per_s": float(slope_rpm_per_s),
              "resonance_hz": float(resonance_hz), "seed": int(seed)}
     return Recording(speed_rpm=float(speed_rpm), load_Nm=float(load_Nm), engine="synthetic",
                      source="simulation", channels=channels,

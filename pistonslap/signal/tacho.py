@@ -29,7 +29,8 @@ def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: fl
     fs : float
         Sampling frequency (Hz).
     threshold : float, optional
-        Trigger level. Default: midway between the 1st and 99th percentiles.
+        Trigger level. Default: midway between the 1st and 99th percentiles
+        (between minimum and maximum when pulses are too short for those).
     hysteresis : float
         Schmitt-trigger half width as a fraction of the signal's range: a new
         pulse is armed only after the signal fell below
@@ -39,7 +40,10 @@ def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: fl
     -------
     times_s : ndarray, shape (n_pulses,)
         Time (s, from the first sample) where each rising edge crosses
-        ``threshold``, linearly interpolated between samples.
+        ``threshold``, linearly interpolated between samples. Sub-sample
+        timing needs an edge spread over a sample or more; a one-sample step
+        is timed half a sample before its first high sample. A pulse already
+        high at the first sample is not counted (its edge is not recorded).
 
     Raises
     ------
@@ -49,11 +53,13 @@ def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: fl
     x = as_signal(x, "tacho", min_len=3)
     fs = check_fs(fs)
     lo, hi = np.percentile(x, [1, 99])
-    span = hi - lo
-    if span <= 0:
-        span = float(x.max() - x.min())
-    if span <= 0:
+    full = float(x.max() - x.min())
+    if full <= 0:
         raise SignalError("tacho: the signal is flat; no tacho pulses found")
+    if hi - lo < 0.5 * full:
+        # pulses shorter than 1% of the time (e.g. one-sample marks): use the extremes
+        lo, hi = float(x.min()), float(x.max())
+    span = hi - lo
     thr = 0.5 * (lo + hi) if threshold is None else float(threshold)
     if not np.isfinite(thr):
         raise ConfigError("threshold", threshold, "a finite trigger level")

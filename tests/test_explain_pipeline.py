@@ -1,0 +1,135 @@
+"""explain end to end on real simulations (one operating point, small library).
+
+The truth recordings come from the real simulate (Exudyn + flexible block)
+with nuisances (noise, gain error); explain is run blind on them. Kept to
+one operating point and a few candidates for the default-suite budget.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+simulate_mod = pytest.importorskip("pistonslap.engine_model.simulate")
+
+from pistonslap.engine_model import default_engine          # noqa: E402
+from pistonslap.explain.library import library_by_name      # noqa: E402
+from pistonslap.explain.pipeline import ExplainSettings, explain   # noqa: E402
+from pistonslap.explain.selector import SelectorSettings    # noqa: E402
+from pistonslap.explain.simulator import SimSettings, Simulator, _block   # noqa: E402
+from pistonslap.recording import Channel, Recording         # noqa: E402
+
+SPEED, LOAD, FS = 2000.0, 80.0, 25600.0
+BLOCK = "default"
+
+
+def _block_spec():
+    """The bundled block if there is one, else skip (explain needs an accel channel)."""
+    from pistonslap.fe_block.config import DATA_DIR
+    for name in ("default", "toyota_3sfe", "block"):
+        if (DATA_DIR / f"{name}.yaml").exists():
+            return name
+    files = sorted(DATA_DIR.glob("*.yaml")) if DATA_DIR.exists() else []
+    if files:
+        return files[0].stem
+    pytest.skip("no bundled block YAML (pistonslap/data/blocks) for the flexible block")
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    spec = _block_spec()
+    eng = default_engine()
+    blk = _block(spec, eng)
+    sim = Simulator(SimSettings(cycles=2, block=spec), workers=1,
+                    cache_dir=tmp_path_factory.mktemp("simcache"))
+    yield {"engine": eng, "block": blk, "spec": spec, "sim": sim,
+           "dir": tmp_path_factory.mktemp("explain")}
+    sim.close()
+
+
+def _truth(env, engine, *, seed=11, filt=None, impact=None, noise=0.03, gain=1.15):
+    rec = simulate_mod.simulate(engine, SPEED, LOAD, cycles=5, warmup_cycles=1, fs=FS, seed=seed,
+                                block=env["block"])
+    rec.channels = {k: v for k, v in rec.channels.items() if k in ("accel", "tacho", "pressure_1")}
+    if filt is not None:
+        rec = filt[0].transform(rec, filt[1])
+    a = rec["accel"]
+    x = a.data.copy()
+    if impact is not None:
+        x = x + impact(rec)
+    rng = np.random.default_rng(seed)
+    x = gain * x
+    x = x + noise * np.std(x) * rng.standard_normal(x.size)
+    rec.channels["accel"] = Channel(x, a.fs, a.unit, a.quantity)
+    rec.source = "measurement"
+    return rec
+
+
+def _run(env, recs, library, name, **kw):
+    st = ExplainSettings(sim=env["sim"].settings, library=tuple(library),
+                         selector=SelectorSettings(max_terms=1, **kw), workers=1)
+    return explain(env["engine"], recs, env["dir"] / name, st, simulator=env["sim"])
+
+
+def test_null_says_nothing_missing(env):
+    rec = _truth(env, env["engine"])
+    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "null")
+    assert rep["verdict"] == "nothing missing", rep["mismatch"]
+    assert rep["found"] == [] and rep["unexplained"] == []
+    out = env["dir"] / "null"
+    data = json.loads((out / "report.json").read_text())
+    for key in ("found", "unexplained", "mismatch", "residual", "updated_engine"):
+        assert key in data
+    assert set(data["residual"]) >= {"before", "after", "held_out_before", "held_out_after"}
+    assert (out / "report.html").exists() and (out / "updated_engine.yaml").exists()
+
+
+def test_sensor_resonance_is_found_and_fitted(env):
+    cand = library_by_name(["sensor_resonance"])[0]
+    true = {"frequency_hz": 5200.0, "damping_ratio": 0.05}
+    rec = _truth(env, env["engine"], filt=(cand, true), seed=12)
+    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "sensor")
+    assert rep["found"] and rep["found"][0]["physics"] == "sensor_resonance"
+    f = rep["found"][0]["parameters"]["frequency_hz"]
+    assert abs(f["value"] - true["frequency_hz"]) <= 0.1 * true["frequency_hz"]
+    assert f["ci95"][0] <= f["value"] <= f["ci95"][1]
+    assert rep["residual"]["after"] < 0.5 * rep["residual"]["before"]
+
+
+def test_extra_impact_is_unexplained_at_its_window(env):
+    from pistonslap.signal.tacho import firing_pulses, tacho_pulses
+
+    def impact(rec):
+        ch = rec["tacho"]
+        fp = firing_pulses(tacho_pulses(ch.data, ch.fs), ch.fs, pressure=rec["pressure_1"].data)
+        t = np.arange(rec["accel"].data.size) / FS
+        amp = 3.0 * np.std(rec["accel"].data)
+        add = np.zeros_like(t)
+        for t0c in fp.times_s:
+            t0 = t0c + (500.0 / 720.0) * (120.0 / SPEED)    # 500 deg after cylinder-1 firing TDC
+            m = (t >= t0) & (t < t0 + 0.008)
+            add[m] += amp * np.sin(2 * np.pi * 4500.0 * (t[m] - t0)) * np.exp(-(t[m] - t0) / 0.0008)
+        return add
+
+    rec = _truth(env, env["engine"], impact=impact, seed=13)
+    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "impact")
+    assert rep["found"] == []
+    assert rep["unexplained"], rep["mismatch"]
+    u = rep["unexplained"][0]
+    assert u["crank_deg"][0] <= 505.0 and u["crank_deg"][1] >= 505.0
+    assert u["crank_deg"][1] - u["crank_deg"][0] <= 60.0
+    assert u["band_hz"][0] <= 4500.0 <= u["band_hz"][1]
+
+
+def test_model_physics_recovered(env):
+    """A large ignition-timing change is named and its value recovered (one candidate pair)."""
+    eng = env["engine"]
+    true = 7.0
+    truth_eng = eng.with_overrides({"combustion.ignition_offset_deg": true})
+    rec = _truth(env, truth_eng, seed=14)
+    rep = _run(env, [rec], ["ignition_timing", "clearance"], "ignition", shortlist=1)
+    assert rep["found"] and rep["found"][0]["physics"] == "ignition_timing"
+    v = rep["found"][0]["parameters"]["ignition_offset_deg"]["value"]
+    assert abs(v - true) <= 1.5
