@@ -203,6 +203,18 @@ def test_severity_divides_by_load_and_picks_nearest_speed(rater, train):
     assert len(rater.groups_) == 12  # 3 speeds x 4 cylinders
 
 
+def test_severity_missing_speed_for_a_cylinder_uses_its_nearest_trained_speed(train):
+    s = (train.y_slap == 1) & ~((train.cylinder == 4) & (train.speed_rpm == 3000))
+    m = SeverityMLP(by_cylinder=True, hidden_layer_sizes=3).fit(
+        train.amplitudes[s][:, AMP], train.y_severity[s], speed_rpm=train.speed_rpm[s],
+        load_Nm=train.load_Nm[s], cylinder=train.cylinder[s])
+    assert len(m.groups_) == 11
+    assert m.model_speed_rpm([3000, 3000], [4, 1]).tolist() == [2000, 3000]
+    x = train.amplitudes[:1, AMP]
+    np.testing.assert_array_equal(m.predict(x, speed_rpm=3000, load_Nm=80, cylinder=[4]),
+                                  m.predict(x, speed_rpm=2000, load_Nm=80, cylinder=[4]))
+
+
 def test_severity_input_errors(rater, train):
     x = train.amplitudes[:2, AMP]
     with pytest.raises(ValueError, match="load_Nm"):

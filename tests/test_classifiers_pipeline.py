@@ -6,7 +6,8 @@ import pytest
 from sklearn.base import clone
 
 from pistonslap.classifiers import (PNN, DetectionMLP, DiagnosisPipeline, FeatureSet, ModelError,
-                                    SeverityMLP, build_seed_design, vary_features)
+                                    SeverityMLP, build_seed_design, evaluate_stages,
+                                    labels_from_clearance_factors, vary_features)
 from pistonslap.classifiers.synthetic import make_cases, make_grid
 from pistonslap.config import PistonslapError
 
@@ -36,6 +37,11 @@ def test_pipeline_detects_locates_and_rates(pipe, test_set):
     assert len(out) == len(test_set) and all(set(o) == KEYS for o in out)
     slap = np.array([o["slap"] for o in out])
     assert np.array_equal(slap, test_set.y_slap == 1)
+    st = pipe.stages(test_set.amplitudes, test_set.phases_deg, test_set.speed_rpm,
+                     test_set.load_Nm)
+    assert np.array_equal(st["slap"], slap)
+    np.testing.assert_allclose([o["severity"] for o in out if o["slap"]], st["severity"][slap],
+                               rtol=1e-12)
     for o, cyl, ratio in zip(out, test_set.cylinder, test_set.clearance_ratio):
         assert isinstance(o["slap"], bool) and isinstance(o["p_slap"], float)
         if o["slap"]:
@@ -46,10 +52,41 @@ def test_pipeline_detects_locates_and_rates(pipe, test_set):
             assert o["cylinder"] is None and o["severity"] is None and o["clearance_ratio"] is None
 
 
+def test_evaluate_stages_scores_and_targets(pipe, test_set):
+    st = pipe.stages(test_set.amplitudes, test_set.phases_deg, test_set.speed_rpm,
+                     test_set.load_Nm)
+    ev = evaluate_stages(st, test_set.y_slap, test_set.cylinder, test_set.clearance_ratio)
+    json.dumps(ev)
+    n_slap, n_normal = (test_set.y_slap == 1).sum(), (test_set.y_slap == 0).sum()
+    assert ev["detection"]["confusion"] == [[n_normal, 0], [0, n_slap]]
+    assert np.trace(ev["localization"]["confusion"]) == n_slap
+    assert set(ev["severity"]["levels"]) == {"3", "4.5", "6", "8"}
+    assert all(t["met"] for t in ev["targets"].values()), ev["targets"]
+    # a wrong cylinder and a false alarm are counted and fail their targets
+    bad = {k: v.copy() for k, v in st.items()}
+    first_slap, first_normal = np.flatnonzero(test_set.y_slap == 1)[0], np.flatnonzero(
+        test_set.y_slap == 0)[0]
+    bad["cylinder"][first_slap] = bad["cylinder"][first_slap] % 4 + 1
+    bad["slap"][first_normal] = True
+    ev = evaluate_stages(bad, test_set.y_slap, test_set.cylinder, test_set.clearance_ratio)
+    assert ev["detection"]["false_alarms"] == 1
+    assert not ev["targets"]["detection_no_false_alarm"]["met"]
+    assert not ev["targets"]["localization_all_correct"]["met"]
+    assert ev["targets"]["detection_all_slap_found"]["met"]
+
+
 def test_stages_report_every_row_and_the_speed_model(pipe, test_set):
     st = pipe.stages(test_set.amplitudes, test_set.phases_deg, 2600.0, test_set.load_Nm)
     assert all(v.shape == (len(test_set),) for v in st.values())
     assert np.all(st["severity_model_rpm"] == 3000.0)
+
+
+def test_no_slap_means_no_rating_even_at_zero_load(pipe, test_set):
+    normal = test_set.y_slap == 0
+    out = pipe.diagnose(test_set.amplitudes[normal], test_set.phases_deg[normal], 2000.0, 0.0)
+    assert not any(o["slap"] for o in out)
+    with pytest.raises(ValueError, match="load_Nm"):
+        pipe.stages(test_set.amplitudes[normal], test_set.phases_deg[normal], 2000.0, 0.0)
 
 
 def test_single_row_input(pipe, test_set):
@@ -151,6 +188,33 @@ def test_vary_features_perturbs_the_complex_harmonic():
     assert np.all(a1[:, 0] == 1.0) and 0.03 < np.std(a1[:, 1]) < 0.1
     with pytest.raises(ValueError, match="rel_std"):
         vary_features(np.ones((1, 2)), np.zeros((1, 2)), 2, rel_std=-0.1)
+
+
+def test_labels_from_clearance_factors():
+    assert labels_from_clearance_factors(None) == (1.0, 0)
+    assert labels_from_clearance_factors([1, 1, 1, 1]) == (1.0, 0)
+    assert labels_from_clearance_factors([1, 6, 1, 1]) == (6.0, 2)
+    with pytest.raises(ValueError, match="at most one"):
+        labels_from_clearance_factors([3, 1, 1, 3])
+
+
+def test_plots_return_figures(pipe, test_set, tmp_path):
+    from pistonslap.classifiers import plots
+    from pistonslap.classifiers.selection import SelectionTable
+    st = pipe.stages(test_set.amplitudes, test_set.phases_deg, test_set.speed_rpm,
+                     test_set.load_Nm)
+    ev = evaluate_stages(st, test_set.y_slap, test_set.cylinder, test_set.clearance_ratio)
+    s = test_set.y_slap == 1
+    figs = [plots.plot_detection_outputs(st["p_slap"], test_set.y_slap),
+            plots.plot_severity_outputs(st["severity"][s], test_set.clearance_ratio[s]),
+            plots.plot_confusion(ev["localization"]["confusion"], [1, 2, 3, 4]),
+            plots.plot_selection_table(SelectionTable("hidden_layer_sizes", [2, 5],
+                                                      np.array([[0.1, 0.2], [0.05, 0.07]])))]
+    for i, fig in enumerate(figs):
+        fig.savefig(tmp_path / f"f{i}.png")
+        assert (tmp_path / f"f{i}.png").stat().st_size > 1000
+    import matplotlib.pyplot as plt
+    plt.close("all")
 
 
 def test_feature_set_checks_rows():

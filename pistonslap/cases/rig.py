@@ -217,6 +217,8 @@ def _tacho_probe(x: np.ndarray, fs: float, speed_rpm: float, ch: MeasurementChai
         times = tacho_pulses(x, fs)
     except Exception:  # a flat ideal tacho (too short a recording): no pulses to jitter
         times = np.empty(0)
+    if x[0] > 0.5 * (x.max() + x.min()) and x.max() > x.min():
+        times = np.concatenate([[0.0], times])   # the record starts on a pulse (at TDC)
     jit = rng.normal(0.0, ch.tacho_jitter_s, times.size) if ch.tacho_jitter_s > 0 else np.zeros(times.size)
     # the simulated edge marks TDC; centre the tooth's bump on it
     sigma = (ch.tacho_pulse_deg / 360.0) * 60.0 / speed_rpm / 4.0

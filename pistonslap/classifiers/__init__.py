@@ -11,15 +11,20 @@ Criterion and model choice
     :class:`SelectionTable`.
 Pipeline
     :class:`DiagnosisPipeline` (fit / diagnose / save / load), :class:`ModelError`.
+Scores
+    :func:`evaluate_stages` -- rates, confusion matrices, Eq. (6), the issue's
+    targets (for reports; labels from evaluation bookkeeping only).
 Training sets
-    :class:`FeatureSet`, :func:`build_seed_design`, :func:`vary_features`;
+    :class:`FeatureSet`, :func:`build_seed_design`, :func:`vary_features`,
+    :func:`labels_from_clearance_factors`; plots in :mod:`.plots`;
     toy features for tests in :mod:`pistonslap.classifiers.synthetic`.
 """
-from .design import FeatureSet, build_seed_design, vary_features
+from .design import FeatureSet, build_seed_design, labels_from_clearance_factors, vary_features
 from .detection import DetectionMLP
 from .diagnosis import (SEED_AMPLITUDE_HARMONICS, SEED_PHASE_HARMONICS, DiagnosisPipeline,
                         ModelError)
 from .fitness import fitness
+from .metrics import evaluate_stages
 from .pnn import PNN, embed_phases
 from .selection import SelectionTable, select_hidden_size
 from .severity import (SEVERITY_TO_CLEARANCE, SeverityMLP, clearance_ratio_from_severity,
@@ -28,7 +33,7 @@ from .severity import (SEVERITY_TO_CLEARANCE, SeverityMLP, clearance_ratio_from_
 __all__ = [
     "DetectionMLP", "PNN", "embed_phases", "SeverityMLP", "SEVERITY_TO_CLEARANCE",
     "clearance_ratio_from_severity", "severity_from_clearance_ratio",
-    "fitness", "select_hidden_size", "SelectionTable",
+    "fitness", "evaluate_stages", "select_hidden_size", "SelectionTable",
     "DiagnosisPipeline", "ModelError", "SEED_AMPLITUDE_HARMONICS", "SEED_PHASE_HARMONICS",
-    "FeatureSet", "build_seed_design", "vary_features",
+    "FeatureSet", "build_seed_design", "labels_from_clearance_factors", "vary_features",
 ]

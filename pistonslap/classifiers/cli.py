@@ -7,8 +7,8 @@ import sys
 from ..config import PistonslapError
 
 
-def _speed_note(pipe, speed_rpm):
-    used = float(pipe.rater_.model_speed_rpm(speed_rpm)[0])
+def _speed_note(pipe, speed_rpm, cylinder):
+    used = float(pipe.rater_.model_speed_rpm(speed_rpm, cylinder)[0])
     if abs(used - speed_rpm) > 0.1 * used:
         return (f"severity rated with the {used:g} rpm model, the nearest trained speed to "
                 f"{speed_rpm:g} rpm")
@@ -36,13 +36,17 @@ def diagnose_file(pipe, path):
     """
     from ..recording import Recording
     from ..signal import envelope_features
+    from .diagnosis import ModelError
 
     rec = Recording.read(path)
     feats = envelope_features(rec, **(pipe.signal_settings or {}))
-    d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
+    try:
+        d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
+    except ValueError as e:  # e.g. load_Nm <= 0 in the file, or features unlike training
+        raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes)
     if d["slap"]:
-        note = _speed_note(pipe, rec.speed_rpm)
+        note = _speed_note(pipe, rec.speed_rpm, d["cylinder"])
         if note:
             notes.append(note)
     return {"recording": str(path), **d}, notes

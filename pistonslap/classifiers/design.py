@@ -138,6 +138,39 @@ class FeatureSet:
                              for f in dataclasses.fields(FeatureSet)})
 
 
+def labels_from_clearance_factors(clearance_factors):
+    """Clearance ratio and slapping cylinder from per-cylinder clearance factors.
+
+    Parameters
+    ----------
+    clearance_factors : sequence of float or None
+        Clearance over normal, one per cylinder (as a study's fault state);
+        None = all normal.
+
+    Returns
+    -------
+    clearance_ratio : float
+        The largest factor if above 1, else 1.0.
+    cylinder : int
+        1-based cylinder with that factor; 0 when no cylinder is over normal.
+
+    Raises
+    ------
+    ValueError
+        More than one cylinder over normal (the three stages assume one).
+    """
+    if clearance_factors is None:
+        return 1.0, 0
+    f = np.asarray(clearance_factors, dtype=float).ravel()
+    over = np.flatnonzero(f > 1.0)
+    if over.size == 0:
+        return 1.0, 0
+    if over.size > 1:
+        raise ValueError(f"clearance_factors: got {f.tolist()}; allowed: at most one cylinder "
+                         "over normal clearance")
+    return float(f[over[0]]), int(over[0] + 1)
+
+
 def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0):
     """Make varied copies of feature rows by perturbing the complex harmonics.
 

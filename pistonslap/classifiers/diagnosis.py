@@ -264,7 +264,7 @@ class DiagnosisPipeline(BaseEstimator):
         sev = self.rate(A, speed, load, cyl)
         return {"p_slap": p, "slap": p >= self.threshold, "cylinder": cyl, "severity": sev,
                 "clearance_ratio": clearance_ratio_from_severity(sev),
-                "severity_model_rpm": self.rater_.model_speed_rpm(speed)}
+                "severity_model_rpm": self.rater_.model_speed_rpm(speed, cyl)}
 
     def diagnose(self, amplitudes, phases_deg, speed_rpm, load_Nm):
         """Diagnose each row: cylinder and severity only where slap is detected.
@@ -280,15 +280,22 @@ class DiagnosisPipeline(BaseEstimator):
             ``{"slap": bool, "p_slap": float, "cylinder": int | None,
             "severity": float | None, "clearance_ratio": float | None}``.
         """
-        st = self.stages(amplitudes, phases_deg, speed_rpm, load_Nm)
-        out = []
-        for i in range(st["p_slap"].size):
-            slap = bool(st["slap"][i])
-            out.append({"slap": slap, "p_slap": float(st["p_slap"][i]),
-                        "cylinder": int(st["cylinder"][i]) if slap else None,
-                        "severity": float(st["severity"][i]) if slap else None,
-                        "clearance_ratio": float(st["clearance_ratio"][i]) if slap else None})
-        return out
+        check_is_fitted(self, "detector_")
+        A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
+        p = self.detect(A)
+        slap = p >= self.threshold
+        # later stages only where slap was found (a normal run at 0 N m is fine)
+        cyl = np.zeros(p.size, dtype=int)
+        sev = np.full(p.size, np.nan)
+        if slap.any():
+            cyl[slap] = self.locate(P[slap])
+            sev[slap] = self.rate(A[slap], speed[slap], load[slap], cyl[slap])
+        ratio = clearance_ratio_from_severity(sev)
+        return [{"slap": bool(slap[i]), "p_slap": float(p[i]),
+                 "cylinder": int(cyl[i]) if slap[i] else None,
+                 "severity": float(sev[i]) if slap[i] else None,
+                 "clearance_ratio": float(ratio[i]) if slap[i] else None}
+                for i in range(p.size)]
 
     # --------------------------------------------------------- save / load
     def save(self, directory):

@@ -2,7 +2,8 @@
 
 Severity scale (the seed's): 0.5 for 3x the normal clearance, 1.0 for 6x.
 Because the output layer is linear, the scale extends past 1: 8x should read
-about 1.33. Both training points lie on ``severity = clearance_ratio / 6``, so
+about 1.33 -- as far as the log-sigmoid hidden layer stays out of saturation
+beyond the trained range (see ``alpha`` and ``amplitude_power``). Both training points lie on ``severity = clearance_ratio / 6``, so
 that line is the mapping used both ways here (:func:`clearance_ratio_from_severity`,
 :func:`severity_from_clearance_ratio`). It is a modelling choice, not a fit:
 it says the network is expected to grow linearly with clearance through the
@@ -79,9 +80,10 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
     alpha : float, default=0.1
         L2 weight penalty. It keeps the log-sigmoid hidden units out of
         saturation, which is what lets a network trained on two severities
-        extrapolate (on the toy features of :mod:`.synthetic`, 8x read 0.75 of
-        its true ratio with ``alpha=1e-4`` and 0.96 with 0.1; much larger
-        values shrink every output towards the mean).
+        extrapolate (per-cylinder models, 10 hidden units, toy features of
+        :mod:`.synthetic`: 8x read 0.80 of its true ratio with
+        ``alpha=1e-4``, 0.96 with 0.1; with 1 and more every output shrinks
+        towards the mean).
     max_iter : int, default=3000
     tol : float, default=1e-7
     random_state : int, default=0
@@ -190,20 +192,33 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         self.trained_speeds_rpm_ = np.unique([g[0] for g in self.groups_])
         return self
 
-    def model_speed_rpm(self, speed_rpm):
+    def model_speed_rpm(self, speed_rpm, cylinder=None):
         """The trained speed whose model rates a recording at ``speed_rpm``.
 
         Parameters
         ----------
         speed_rpm : float or array-like, shape (n,)
+        cylinder : int or array-like, shape (n,), optional
+            With ``by_cylinder``: the nearest speed among the models trained
+            for that cylinder. None: among all trained speeds.
 
         Returns
         -------
         ndarray, shape (n,)
         """
         check_is_fitted(self, "models_")
-        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float))
-        return self._nearest(self.trained_speeds_rpm_, s)
+        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float)).ravel()
+        if cylinder is None or not self.by_cylinder:
+            return self._nearest(self.trained_speeds_rpm_, s)
+        cyl = _per_row("cylinder", cylinder, s.size).astype(int)
+        out = np.empty(s.size)
+        for c in np.unique(cyl):
+            speeds = np.array(sorted(g[0] for g in self.groups_ if g[1] == c))
+            if speeds.size == 0:
+                raise ValueError(f"cylinder: got {c}; allowed: one of the trained cylinders "
+                                 f"{sorted({g[1] for g in self.groups_})}")
+            out[cyl == c] = self._nearest(speeds, s[cyl == c])
+        return out
 
     def predict(self, X, *, speed_rpm, load_Nm, cylinder=None):
         """Severity on the seed's scale.
@@ -213,7 +228,8 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         X : array-like, shape (n_samples, n_features)
         speed_rpm, load_Nm : float or array-like, shape (n_samples,)
         cylinder : array-like of int, shape (n_samples,), optional
-            Required when ``by_cylinder``; must be a trained cylinder.
+            Required when ``by_cylinder``; must be a trained cylinder (its
+            nearest trained speed is used, see :meth:`model_speed_rpm`).
 
         Returns
         -------
@@ -224,13 +240,13 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         n = X.shape[0]
         speed = _per_row("speed_rpm", speed_rpm, n, positive=True)
         load = _per_row("load_Nm", load_Nm, n, positive=True)
-        model_speed = self._nearest(self.trained_speeds_rpm_, speed) if n else speed
         if self.by_cylinder:
             if cylinder is None:
                 raise ValueError("cylinder: required when by_cylinder=True")
             cyl = _per_row("cylinder", cylinder, n).astype(int)
         else:
             cyl = np.zeros(n, dtype=int)
+        model_speed = self.model_speed_rpm(speed, cyl) if n else speed
         Xl = self._load_scaled(X, load)
         out = np.full(n, np.nan)
         index = {g: i for i, g in enumerate(self.groups_)}

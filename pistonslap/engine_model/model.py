@@ -85,7 +85,7 @@ class ModelOptions:
 
 @dataclass
 class RawResult:
-    """Solver-rate results (one sample per step, at the step's end).
+    """Solver-rate results (the initial state, then one sample at the end of every step).
 
     All arrays have shape (n,) unless noted; dict keys are cylinder numbers or
     (cylinder, point) with point in :data:`PATCH_POINTS`.
@@ -409,9 +409,9 @@ class CrankTrainModel:
         ti.generalizedAlpha.computeInitialAccelerations = True
         ss.solution.file.write = False
         ss.solution.sensors.writePeriod = h
-        ss.displayComputationTime = False
-        ss.displayStatistics = False
-        ss.linearSolverType = exu.LinearSolverType.EXUdense
+        ss.show.computationTime = False
+        ss.show.statistics = False
+        ss.linearSolver.solverType = exu.LinearSolverType.EXUdense
         t0, c0 = time.perf_counter(), time.process_time()
         ok = exu.SolveDynamic(mbs, ss, storeSolver=True)
         wall = time.perf_counter() - t0
@@ -434,7 +434,7 @@ class CrankTrainModel:
         get = mbs.GetSensorStoredData
         cr = get(self.sCrankPos)
         t = cr[:, 0]
-        keep = t > 0.5 * self.step_s      # drop the initial value if present
+        keep = np.ones(t.size, dtype=bool)     # includes the initial state at t = 0
         t = t[keep]
         crank_deg = np.degrees(cr[keep, 3])
         crank_speed = get(self.sCrank)[keep, 3]

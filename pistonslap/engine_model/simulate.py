@@ -16,13 +16,20 @@ TACHO_WIDTH_DEG = 10.0
 OUTPUTS = ("standard", "compact", "minimal")
 
 
-def default_step_s(fs: float) -> float:
-    """Default solver step: 4 steps per output sample (1/102400 s at 25.6 kHz).
+#: solver steps per output sample of the default step
+STEPS_PER_SAMPLE = 8
 
-    Justified in ``tests/test_engine_step.py``: halving it changes the peak
-    impact force by well under 2%, doubling it by ~15%.
+
+def default_step_s(fs: float) -> float:
+    """Default solver step: 8 steps per output sample (1/204800 s = 4.88 us at 25.6 kHz).
+
+    Why (``tests/test_engine_step.py``, measured on the bundled 3S-FE at
+    2000 rpm): the skirt impacts last ~60-150 us and rise in ~20-40 us.
+    Halving this step changes the peak point force by 0.9-1.2% and the peak
+    liner force by 0.3-0.9% (1x..6x clearance); the next coarser choice,
+    4 steps per sample, is off by 2-10% (point) and 15-20% (liner).
     """
-    return 1.0 / (4.0 * fs)
+    return 1.0 / (STEPS_PER_SAMPLE * fs)
 
 
 def tacho_signal(crank_deg) -> np.ndarray:
@@ -137,7 +144,7 @@ def _to_recording(engine, raw: RawResult, trace, model, speed_rpm, load_Nm, fs, 
     def at_fs(x):
         return np.interp(t_out, t, x)
 
-    crank = at_fs(ang) - a0
+    crank = np.round(at_fs(ang) - a0, 9)     # no -1e-11 at the first sample
     ch: dict[str, Channel] = {}
     ch["tacho"] = Channel(tacho_signal(crank), fs, "V", "tacho", location="crankshaft, cyl-1 TDC mark")
     ch["crank_angle"] = Channel(np.mod(crank, 720.0), fs, "deg", "angle")

@@ -15,6 +15,7 @@ through the same code.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -143,14 +144,32 @@ def _firing(rec, accel, spec: FeatureSpec):
     return fp
 
 
+@lru_cache(maxsize=256)
+def _sos(lo: float, hi: float, fs: float, order: int = 4):
+    from scipy.signal import butter
+    return butter(order, [lo, hi], btype="bandpass", fs=fs, output="sos")
+
+
+def _band_envelope(x: np.ndarray, fs: float, lo: float, hi: float) -> np.ndarray:
+    """Squared envelope of the zero-phase 4th-order Butterworth band ``lo..hi`` Hz
+    (the same chain as :func:`pistonslap.signal.envelope.bandpass` and
+    :func:`~pistonslap.signal.envelope.squared_envelope`, with the filter
+    design cached because explain runs it thousands of times)."""
+    from scipy.signal import hilbert, sosfiltfilt
+    sos = _sos(float(lo), float(hi), float(fs))
+    if x.size <= 3 * (2 * len(sos) + 1):
+        raise PistonslapError(f"accel: {x.size} samples is too short for the filter bank")
+    return np.abs(hilbert(sosfiltfilt(sos, x))) ** 2
+
+
 def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     """Filter-bank crank-angle energies of ``rec`` (a :class:`pistonslap.recording.Recording`).
 
     Needs channels ``spec.channel`` (acceleration) and ``tacho``; raises a
     :class:`PistonslapError` naming what is missing or too short.
     """
+    from scipy.ndimage import map_coordinates
     from ..signal.angular import angular_resample
-    from ..signal.envelope import bandpass, squared_envelope
     spec = spec or FeatureSpec()
     accel = rec[spec.channel]
     fp = _firing(rec, accel, spec)
@@ -158,20 +177,22 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     bands = spec.bands_for(accel.fs)
     nw = spec.n_windows
     spc = spec.samples_per_cycle
-    energies = []
-    for lo, hi in bands:
-        env = squared_envelope(bandpass(accel.data, accel.fs, (lo, hi)))
-        ang = angular_resample(env, accel.fs, pulses, spc, pulses_per_cycle=2, min_cycles=1)
-        energies.append(ang.cycles.reshape(ang.cycles.shape[0], nw, spc // nw).mean(axis=2))
-    n_c = min(e.shape[0] for e in energies)
-    energy = np.stack([e[:n_c] for e in energies])
+    x = accel.data
     lo, hi = spec.common_band_hz
     hi = min(hi, 0.45 * accel.fs)
-    env = squared_envelope(bandpass(accel.data, accel.fs, (lo, hi)))
-    ang = angular_resample(env, accel.fs, pulses, spc, pulses_per_cycle=2, min_cycles=1)
-    if n_c < 1:
-        raise PistonslapError("recording: no complete 720-deg cycle between tacho pulses")
+    # crank-angle sample times once (tacho spline); every band is read at those times
+    ang = angular_resample(_band_envelope(x, accel.fs, lo, hi), accel.fs, pulses, spc,
+                           pulses_per_cycle=2, min_cycles=1)
+    n_c = ang.cycles.shape[0]
+    coords = [ang.times_s.ravel() * accel.fs]
+    energies = []
+    for blo, bhi in bands:
+        env = _band_envelope(x, accel.fs, blo, bhi)
+        vals = map_coordinates(env, coords, order=3, mode="nearest").reshape(n_c, spc)
+        # window means of a cubic interpolant can dip below 0 next to a spike
+        energies.append(np.maximum(vals.reshape(n_c, nw, spc // nw).mean(axis=2), 0.0))
+    energy = np.stack(energies)
     return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,
-                   energy=energy, crank_deg=ang.crank_deg, envelope_cycles=ang.cycles[:n_c],
+                   energy=energy, crank_deg=ang.crank_deg, envelope_cycles=ang.cycles,
                    speed_rpm=float(rec.speed_rpm), load_Nm=float(rec.load_Nm),
                    firing_method=fp.method, notes=[fp.ambiguity])

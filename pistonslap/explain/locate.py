@@ -246,7 +246,8 @@ def _circular_span(ws: list[int], nw: int) -> tuple[int, int]:
     s = sorted(set(ws))
     if len(s) == nw:
         return 0, nw
-    gaps = [((s[(i + 1) % len(s)] - s[i]) % nw, i) for i in range(len(s))]
+    # gap after s[i] up to the next member (1 = adjacent); the largest gap is left out
+    gaps = [((s[(i + 1) % len(s)] - s[i] - 1) % nw + 1, i) for i in range(len(s))]
     g, i = max(gaps)
     start = s[(i + 1) % len(s)]
     return start, nw - g + 1
@@ -281,7 +282,9 @@ def find_regions(comparisons: list[Comparison], bands_hz: np.ndarray, edges_deg:
             a -= 1
         while b + 1 < length and prof[b + 1] >= thr:
             b += 1
-        core = ((start + a) * wdeg, (start + b + 1) * wdeg)
+        # windows start in [0, 720); the end may pass 720 when a region wraps
+        c0 = ((start + a) % nw) * wdeg
+        core = (c0, c0 + (b - a + 1) * wdeg)
         ext = (start * wdeg, (start + length) * wdeg)
         ops = [labels[i] for i in range(len(comparisons)) if any(each[i, bb, ww] for bb, ww in comp)]
         chi2 = float(sum((z_maps[:, bb, ww] ** 2).sum() for bb, ww in comp))

@@ -152,7 +152,10 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             ev["kind"] = cand.kind
             ev["signature"] = cand.signature
             found.append({"physics": name, "parameters": params, "evidence": ev})
-        unexplained = [r.to_dict() for r in remaining]
+        # a leftover counts as unexplained when it is significant on its own at some
+        # operating point, or spans more than one cell (a lone Stouffer cell is
+        # what a slightly imperfect refit leaves behind)
+        unexplained = [r.to_dict() for r in remaining if r.operating_points or r.n_cells >= 2]
         if scat_after:
             bands = problem.rec_features[0].bands_hz
             for b in scat_after:

@@ -97,7 +97,12 @@ def _block(spec, engine):
     key = (str(spec), engine.bore, engine.cylinder_spacing, engine.n_cylinders, heights)
     if key not in _BLOCKS:
         from ..fe_block.block import FlexibleBlock
-        _BLOCKS[key] = FlexibleBlock.from_yaml(spec, engine, patch_heights_m=heights)
+        from ..fe_block.config import DATA_DIR, BlockConfig
+        if str(spec) == "default" and not (DATA_DIR / "default.yaml").exists():
+            # the block of BlockConfig's defaults (the seed-like parametric block)
+            _BLOCKS[key] = FlexibleBlock(BlockConfig(), engine, patch_heights_m=heights)
+        else:
+            _BLOCKS[key] = FlexibleBlock.from_yaml(spec, engine, patch_heights_m=heights)
     return _BLOCKS[key]
 
 

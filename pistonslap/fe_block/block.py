@@ -129,8 +129,7 @@ class FlexibleBlock:
         m = len(rm.mode_hz)
         nodes, markers = [], {}
         for k, (key, ref) in enumerate(zip(rm.patch_keys, rm.patch_positions)):
-            nd = mbs.AddNode(eii.NodePoint(referenceCoordinates=list(map(float, ref)),
-                                           visualization={"show": False}))
+            nd = mbs.AddNode(eii.NodePoint(referenceCoordinates=list(map(float, ref))))
             nodes.append(nd)
             mk = mbs.AddMarker(eii.MarkerNodePosition(nodeNumber=nd))
             markers[tuple(key)] = (mk, np.array(ref, float))
@@ -141,8 +140,7 @@ class FlexibleBlock:
         nodes.append(modal)
         obj = mbs.AddObject(eii.ObjectGenericODE2(nodeNumbers=nodes, massMatrix=rm.M,
                                                   stiffnessMatrix=rm.K,
-                                                  dampingMatrix=self.damping_matrix(),
-                                                  visualization={"show": False}))
+                                                  dampingMatrix=self.damping_matrix()))
         return FlexibleBlockHandles(markers=markers, patch_nodes=nodes[:-1], modal_node=modal,
                                     object_number=obj, sensor_names=list(rm.sensor_names),
                                     sensor_rows=np.asarray(rm.sensor_rows), n_boundary=nb)

@@ -15,6 +15,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 from .fe import FullModel
 
@@ -37,6 +38,8 @@ class ReducedModel:
     sensor_rows: np.ndarray
     sensor_positions: np.ndarray
     info: dict = field(default_factory=dict)
+    #: {'psi': (ni, nb), 'phi': (ni, m)} when built with ``keep_basis=True`` (never cached)
+    basis: dict | None = None
 
     @property
     def n_boundary(self) -> int:
@@ -94,8 +97,13 @@ class _Factor:
         return self._x.FV().NumPy().copy()
 
 
-def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400) -> ReducedModel:
-    """Reduce ``full`` keeping every fixed-interface mode below ``cutoff_hz``."""
+def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400, *,
+                  keep_basis: bool = False) -> ReducedModel:
+    """Reduce ``full`` keeping every fixed-interface mode below ``cutoff_hz``.
+
+    ``keep_basis`` keeps the constraint and fixed-interface modes (for
+    expanding reduced results to the full mesh in checks).
+    """
     t0 = time.perf_counter()
     nb = full.n_boundary
     N = full.K.shape[0]
@@ -105,6 +113,18 @@ def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400) -> Re
     Mii, Mib = M[:ni, :ni], M[:ni, ni:]
     fac = _Factor(Kii)
     t1 = time.perf_counter()
+    with threadpool_limits(1):  # ARPACK's small BLAS calls thrash with >1 thread on a busy machine
+        psi, phi, f = _cb_modes(fac, Kii, Kib, Mii, nb, ni, cutoff_hz, max_modes)
+    t2 = time.perf_counter()
+    rm = _assemble_reduced(full, K, M, Kib, Mib, Mii, psi, phi, f, nb, ni,
+                           dict(factor_s=t1 - t0, modes_s=t2 - t1, n_dof_full=N))
+    if keep_basis:
+        mm = np.einsum("ij,ij->j", phi, Mii @ phi)
+        rm.basis = dict(psi=psi, phi=phi / np.sqrt(mm))
+    return rm
+
+
+def _cb_modes(fac, Kii, Kib, Mii, nb, ni, cutoff_hz, max_modes):
     psi = -fac.solve(Kib.toarray()) if nb else np.zeros((ni, 0))  # constraint modes (ni, nb)
     # fixed-interface modes by shift-invert Lanczos on the same factor
     op = spla.LinearOperator((ni, ni), matvec=fac.solve, dtype=float)
@@ -120,9 +140,11 @@ def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400) -> Re
         k = int(min(max_modes, max(k + 20, k * cutoff_hz / f[-1] * 1.3)))
     keep = f <= cutoff_hz
     keep[: max(1, int(keep.sum()))] = True
-    phi, f = phi[:, keep], f[keep]
-    t2 = time.perf_counter()
+    return psi, phi[:, keep], f[keep]
 
+
+def _assemble_reduced(full, K, M, Kib, Mib, Mii, psi, phi, f, nb, ni, info):
+    t2 = time.perf_counter()
     # reduced matrices, basis T = [[psi, phi], [I, 0]]
     Kbb = K[ni:, ni:].toarray() + Kib.T @ psi
     Kbb = 0.5 * (Kbb + Kbb.T)
@@ -148,5 +170,4 @@ def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400) -> Re
                         patch_positions=np.asarray(full.patch_positions),
                         sensor_names=list(full.sensor_names), sensor_rows=np.asarray(Sr),
                         sensor_positions=np.asarray(full.sensor_positions),
-                        info=dict(factor_s=t1 - t0, modes_s=t2 - t1, project_s=t3 - t2,
-                                  n_dof_full=N, n_modes=m))
+                        info=dict(info, project_s=t3 - t2, n_modes=m))
