@@ -48,6 +48,8 @@ def main(argv=None) -> int:
     ap.add_argument("--block", default=None)
     a = ap.parse_args(argv)
     cases = expand_study(small_study(a.cases, a.cycles, a.block))
+    import os
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"study: {len(cases)} cases at 2000 rpm / 80 N m, {a.cycles} cycle(s) + 1 warm-up, "
           f"block {a.block or 'rigid'}; {a.repeats} repeats, medians (machine shared, timings noisy)")
     rows = {}
@@ -71,9 +73,11 @@ def main(argv=None) -> int:
             ts.append(time.perf_counter() - t0)
         costs[n] = statistics.median(ts)
         print(f"  {n} cycle(s): {costs[n]:6.2f} s")
-    slope = (costs[4] - costs[1]) / 3
-    print(f"  marginal cost {slope:.2f} s per cycle; fixed cost {costs[1] - slope:.2f} s per case "
-          f"(incl. its warm-up cycle and model build); 4 vs 1 cycles: {costs[4] / costs[1]:.2f} x")
+    import numpy as np
+    n_sim = np.array([n + 1 for n in costs], dtype=float)        # recorded + 1 warm-up cycle
+    b, a = np.polyfit(n_sim, np.array(list(costs.values())), 1)
+    print(f"  fit: cost = {a:.2f} s + {b:.2f} s x (simulated cycles incl. warm-up); "
+          f"4 vs 1 recorded cycles: {costs[4] / costs[1]:.2f} x")
     return 0
 
 

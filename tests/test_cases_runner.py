@@ -141,19 +141,32 @@ def test_failed_case_is_recorded_and_study_goes_on(local_run):
     assert (s2.done, s2.failed, s2.skipped_done, s2.skipped_failed) == (0, 0, 2, 1)
 
 
-def test_dask_local_cluster_matches_local_pool_bit_for_bit(local_run, tmp_path):
-    study, store, _ = local_run
-    cases = [c for c in expand_study(study) if c.load_Nm == 80]
-    dstore = CaseStore(tmp_path / "dask")
-    s = run_cases(cases, dstore, backend="local-cluster", workers=2, progress=False)
-    assert (s.done, s.failed) == (2, 0)
+def _same_recordings(cases, store_a, store_b):
     for c in cases:
-        a = Recording.read(store.path_of(c.case_id))
-        b = Recording.read(dstore.path_of(c.case_id))
+        a = Recording.read(store_a.path_of(c.case_id))
+        b = Recording.read(store_b.path_of(c.case_id))
         assert sorted(a.channels) == sorted(b.channels) and a.channels
         for n in a.channels:
             np.testing.assert_array_equal(a[n].data, b[n].data)
             assert a[n].fs == b[n].fs
+
+
+def test_dask_cluster_matches_local_pool_bit_for_bit(local_run, tmp_path):
+    from distributed import LocalCluster
+    study, store, _ = local_run
+    cases = [c for c in expand_study(study) if c.load_Nm == 80]
+    # an "existing" cluster reached by its address (what --scheduler tcp://... does)
+    with LocalCluster(n_workers=2, processes=True, host="127.0.0.1", threads_per_worker=1,
+                      dashboard_address=None) as cluster:
+        dstore = CaseStore(tmp_path / "dask")
+        s = run_cases(cases, dstore, backend="dask", scheduler=cluster.scheduler_address, progress=False)
+    assert (s.done, s.failed) == (2, 0)
+    _same_recordings(cases, store, dstore)
+    # the runner's own LocalCluster back end (--local-cluster)
+    lstore = CaseStore(tmp_path / "lc")
+    s = run_cases(cases[:1], lstore, backend="local-cluster", workers=1, progress=False)
+    assert (s.done, s.failed) == (1, 0)
+    _same_recordings(cases[:1], store, lstore)
 
 
 def test_rig_case_is_a_blind_measurement(tmp_path):

@@ -19,7 +19,7 @@ CFG = BlockConfig(name="test1", mesh=BlockMesh(maxh=0.06, maxh_bore=0.03, maxh_s
 @pytest.fixture(scope="module")
 def models():
     full = build_full_model(CFG, BORE, SPACING, 1, HEIGHTS)
-    rm = craig_bampton(full, cutoff_hz=8000.0, keep_basis=True)
+    rm = craig_bampton(full, cutoff_hz=12000.0, keep_basis=True)
     return full, rm
 
 
@@ -30,7 +30,7 @@ def _expand(full, rm, q):
 
 def test_modes_reach_cutoff_and_match_full(models):
     full, rm = models
-    assert rm.mode_hz[-1] <= 8000.0 and len(rm.mode_hz) >= 5
+    assert 8000.0 < rm.mode_hz[-1] <= 12000.0 and len(rm.mode_hz) >= 5
     f_red, q = rm.eigen()
     n_full = int(np.sum(f_red < 6400.0)) + 4
     f_full, phi_full = full_modes(full, n_full)

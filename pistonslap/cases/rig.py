@@ -44,7 +44,13 @@ RIG_DIR = Path(__file__).resolve().parents[1] / "data" / "rigs"
 
 @dataclass(frozen=True)
 class MeasurementChain:
-    """Sensors and DAQ between the simulated block and the recorded file."""
+    """Sensors and DAQ between the simulated block and the recorded file.
+
+    The anti-alias filter acts on the signal already sampled at the record's
+    fs, so it models the filter's in-band roll-off and phase (what changes
+    envelope features), not aliasing of content above fs/2, which the
+    simulation does not produce at the sensor rate.
+    """
     accel_gain_error: float = 0.04      #: relative calibration error of the accelerometer channel
     accel_noise_rms: float = 0.3        #: m/s^2, broadband sensor + amplifier noise (before the filter)
     anti_alias_cutoff_hz: float = 10000.0  #: Hz, -3 dB corner of the DAQ's low-pass

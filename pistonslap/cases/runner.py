@@ -263,7 +263,7 @@ def _run_dask(todo: list[Case], workers: int, scheduler: str | None, on_result: 
             client = Client(cluster)
         else:
             try:
-                client = Client(scheduler, timeout="20s")
+                client = Client(scheduler, timeout="10s")
             except (OSError, TimeoutError) as e:
                 raise ConfigError("scheduler", scheduler, f"a reachable Dask scheduler ({e})") from None
         with client:

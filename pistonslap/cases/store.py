@@ -51,7 +51,7 @@ class CaseStore:
         self.root = Path(root)
         if self.root.exists() and not self.root.is_dir():
             raise StoreError(f"{self.root}: exists and is not a folder; allowed: a store folder")
-        (self.root / CASES).mkdir(parents=True, exist_ok=True)
+        # folders are made on the first write, so a run that fails early leaves nothing
         self.index_path = self.root / INDEX
         self.skipped_lines = 0
 
@@ -95,6 +95,7 @@ class CaseStore:
 
     # -------------------------------------------------------------- writing --
     def _append(self, event: dict) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
         line = (json.dumps(event, sort_keys=True, separators=(",", ":")) + "\n").encode()
         fd = os.open(self.index_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:

@@ -198,27 +198,26 @@ class CrankTrainModel:
         mGroundCoord = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nGround, coordinate=0))
 
         # crank: node at the crank axis, rotation coordinate = cylinder-1 crank angle (rad)
-        nCrank = mbs.AddNode(eii.NodeRigidBody2D(referenceCoordinates=[0, 0, 0],
-                                                 initialVelocities=[0, 0, w]))
-        oCrank = mbs.AddObject(eii.ObjectRigidBody2D(nodeNumber=nCrank, mass=20.0,
-                                                     inertia=crank_inertia))
-        crank_coord = [mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nCrank, coordinate=k))
-                       for k in range(3)]
-        for k in (0, 1):
-            mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, crank_coord[k]]))
+        # a 1-coordinate rotor about the fixed crank axis (no constraints needed to hold it)
+        nCrank = mbs.AddNode(eii.Node1D(referenceCoordinates=[0.0], initialVelocities=[w]))
+        oCrank = mbs.AddObject(eii.ObjectRotationalMass1D(nodeNumber=nCrank, inertia=crank_inertia,
+                                                          referencePosition=[0, 0, 0]))
+        crank_coord = {2: mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nCrank, coordinate=0))}
         if self.speed_mode == "prescribed":
             mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, crank_coord[2]],
                                                         velocityLevel=True, offset=w))
         else:
             # dynamometer: proportional speed governor plus the brake and friction torque
-            nData = mbs.AddNode(eii.NodeGenericData(numberOfDataCoordinates=3,
-                                                    initialCoordinates=[0, 0, 0]))
             mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
-                markerNumbers=[mGroundCoord, crank_coord[2]], nodeNumber=nData,
+                markerNumbers=[mGroundCoord, crank_coord[2]],
                 damping=eng.crank.governor_gain, velocityOffset=w))
-            friction_torque = eng.combustion.fmep_Pa * eng.displacement / (4.0 * math.pi)
+            # the pressures were solved for brake torque = indicated - friction (fmep),
+            # so this torque balances the mean gas torque; only the modelled cylinders' share
+            fmep = getattr(self.pressure, "fmep_Pa", eng.combustion.fmep_Pa)
+            friction_torque = fmep * eng.displacement / (4.0 * math.pi)
+            share = len(self.cylinders) / eng.n_cylinders
             mbs.AddLoad(eii.LoadCoordinate(markerNumber=crank_coord[2],
-                                           load=-(self.load_Nm + friction_torque)))
+                                           load=-(self.load_Nm + friction_torque) * share))
         self.nCrank = nCrank
 
         symbolic = self.options.force_law == "symbolic"
@@ -298,10 +297,8 @@ class CrankTrainModel:
                 if eng.pin.friction_coefficient > 0:
                     mRodPhi = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nRod, coordinate=2))
                     mPPhi = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=2))
-                    nData = mbs.AddNode(eii.NodeGenericData(numberOfDataCoordinates=3,
-                                                            initialCoordinates=[0, 0, 0]))
                     self.pin_friction[cyl] = mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
-                        markerNumbers=[mRodPhi, mPPhi], nodeNumber=nData,
+                        markerNumbers=[mRodPhi, mPPhi],
                         frictionProportionalZone=PIN_FRICTION_OMEGA_EPS, dynamicFrictionForce=0.0))
 
         self._add_sensors()
@@ -357,6 +354,9 @@ class CrankTrainModel:
                 t_end = np.arange(n) * h
                 return np.stack([self._gas_force(c, np.degrees(w * t_end)) for c in self.cylinders], 1)
             self._table_for = table_for
+        else:
+            interp = {c: self.pressure.periodic_interpolator(c) for c in self.cylinders}
+            area = self.engine.piston_area
         nCrank = self.nCrank
         self._progress = None
 
@@ -372,11 +372,12 @@ class CrankTrainModel:
                 for j, (cyl, lg) in enumerate(loads):
                     mbs_.SetLoadParameter(lg, "loadVector", [0.0, -row[j], 0.0])
             else:
-                q = mbs_.GetNodeOutput(nCrank, OVT.Coordinates)[2]
-                qd = mbs_.GetNodeOutput(nCrank, OVT.Coordinates_t)[2]
+                q = float(mbs_.GetNodeOutput(nCrank, OVT.Coordinates))
+                qd = float(mbs_.GetNodeOutput(nCrank, OVT.Coordinates_t))
                 th = math.degrees(q + qd * h)          # state is at the step's start
                 for cyl, lg in loads:
-                    mbs_.SetLoadParameter(lg, "loadVector", [0.0, -float(self._gas_force(cyl, th)[0]), 0.0])
+                    f = (interp[cyl](th) - CRANKCASE_PRESSURE_PA) * area
+                    mbs_.SetLoadParameter(lg, "loadVector", [0.0, -f, 0.0])
             for cyl, ofr, oj in friction:
                 fpin = mbs_.GetObjectOutput(oj, OVT.Force)
                 mbs_.SetObjectParameter(ofr, "dynamicFrictionForce",
@@ -436,8 +437,8 @@ class CrankTrainModel:
         t = cr[:, 0]
         keep = np.ones(t.size, dtype=bool)     # includes the initial state at t = 0
         t = t[keep]
-        crank_deg = np.degrees(cr[keep, 3])
-        crank_speed = get(self.sCrank)[keep, 3]
+        crank_deg = np.degrees(cr[keep, 1])
+        crank_speed = get(self.sCrank)[keep, 1]
         cg = eng.piston.cg_above_pin
         e = eng.piston.pin_offset
         px, py, tilt, thrust, gas = {}, {}, {}, {}, {}

@@ -81,7 +81,9 @@ class Material:
 @dataclass(frozen=True)
 class Reduction:
     """Craig-Bampton settings."""
-    cutoff_hz: float = 8000.0    # keep fixed-interface modes up to this frequency
+    # keep fixed-interface modes up to this frequency; measured: 8 kHz leaves up to 1.7% error
+    # on modes below 6.4 kHz, 12 kHz brings it under 0.25% (Craig-Bampton wants ~2x the band)
+    cutoff_hz: float = 12000.0
     patch_radius: float = 0.008  # rigid interface patch radius on the bore (m)
     max_modes: int = 400
 
