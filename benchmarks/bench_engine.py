@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 from pistonslap.engine_model import default_engine
 from pistonslap.engine_model.model import CrankTrainModel, ModelOptions

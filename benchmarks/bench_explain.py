@@ -11,8 +11,8 @@ on them with the nominal engine:
   angle in every cycle, like valve seating.
 
 Nuisances in every trial: white noise, a sensor gain error, tacho jitter,
-cycle-to-cycle combustion variation (COV 1 %) and, with ``--block``, a block
-whose Young's modulus differs by 1-3 % from the model's.
+cycle-to-cycle combustion variation (COV 1 %) and a block whose modal
+damping differs by 5-15 % from the model's.
 
 Scores: right physics named first, parameter within 10 % (timing within
 1 deg), held-out residual reduction (>= 50 %), null trials with something
@@ -61,7 +61,23 @@ KEY_PARAM = {"pin_offset": "pin_offset", "pin_friction": "friction_coefficient",
              "film_damping": "film_damping", "contact_stiffness": "contact_stiffness",
              "block_mode": "frequency_hz", "sensor_resonance": "frequency_hz"}
 
-DEFAULT_OPS = ((1500.0, 50.0), (2000.0, 80.0), (3000.0, 110.0))
+OPS = {1: ((3000.0, 110.0),),
+       2: ((2000.0, 80.0), (3000.0, 110.0)),
+       3: ((1500.0, 50.0), (2000.0, 80.0), (3000.0, 110.0)),
+       9: tuple((s, l) for s in (1500.0, 2000.0, 3000.0) for l in (50.0, 80.0, 110.0))}
+
+
+def coarse_block_yaml(path: Path) -> str:
+    """Write a coarse block (first-order mesh, 4 kHz reduction) for quick trials; returns its path."""
+    import yaml
+    from pistonslap.config import to_mapping
+    from pistonslap.fe_block.config import BlockConfig, BlockMesh, Reduction
+    cfg = BlockConfig(name="coarse", description="coarse block for explain benchmark/tests",
+                      mesh=BlockMesh(maxh=0.05, maxh_bore=0.025, maxh_sensor=0.02, order=1),
+                      reduction=Reduction(cutoff_hz=6000.0, max_modes=60))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    return str(path)
 
 
 def trial_plan(i: int, seed: int):
@@ -174,7 +190,7 @@ def make_recordings(i, seed, ops, workdir: Path, args):
     truth = {"kind": kind, "effect": name or "none", "values": values}
     nuis = {"noise_rel": float(rng.uniform(0.02, 0.06)), "gain": float(rng.uniform(0.8, 1.25)),
             "tacho_jitter_s": float(rng.uniform(2e-6, 1e-5)), "cov": 0.01,
-            "block_modulus_factor": float(1.0 + rng.choice([-1, 1]) * rng.uniform(0.01, 0.03))}
+            "block_damping_factor": float(1.0 + rng.choice([-1, 1]) * rng.uniform(0.05, 0.15))}
     truth["nuisances"] = nuis
     truth_eng = eng.with_overrides({"combustion.cov_peak_pressure": nuis["cov"]})
     filt = None
@@ -184,16 +200,24 @@ def make_recordings(i, seed, ops, workdir: Path, args):
             truth_eng = cand.apply(truth_eng, values)
         else:
             filt = (cand, values)
-    block = _truth_block(args.block, nuis["block_modulus_factor"]) if args.block else None
+    block = _truth_block(args.block, nuis["block_damping_factor"], eng)
     paths = []
     spec = FeatureSpec()
     windows = []
     for j, (spd, load) in enumerate(ops):
-        kw = dict(cycles=args.rec_cycles, warmup_cycles=1, fs=25600.0, seed=int(rng.integers(1 << 30)))
-        if block is not None:
-            kw["block"] = block
+        kw = dict(cycles=args.rec_cycles, warmup_cycles=1, fs=25600.0, seed=int(rng.integers(1 << 30)),
+                  block=block, outputs="minimal")
+        if args.step_s:
+            kw["step_s"] = args.step_s
         rec = simulate(truth_eng, spd, load, **kw)
-        keep = {k: v for k, v in rec.channels.items() if k in ("accel", "tacho", "pressure_1")}
+        # a test-bed recording has no crank-angle channel and does not start on the tacho
+        # edge: keep accel/tacho/pressure_1, extended by 15 ms of the run's own other end
+        pad = int(0.015 * 25600.0)
+        keep = {}
+        for k in ("accel", "tacho", "pressure_1"):
+            c = rec[k]
+            keep[k] = Channel(np.concatenate([c.data[-pad:], c.data, c.data[:pad]]), c.fs, c.unit,
+                              c.quantity, c.cylinder, c.location)
         rec.channels = keep
         if filt is not None:
             rec = filt[0].transform(rec, filt[1])
@@ -222,17 +246,20 @@ def make_recordings(i, seed, ops, workdir: Path, args):
 _TRUTH_BLOCKS: dict = {}
 
 
-def _truth_block(spec, factor):
-    """A block whose Young's modulus differs by ``factor`` from the model's (needs fe_block)."""
+def _truth_block(spec, factor, engine):
+    """The model's block with its modal damping ratio scaled by ``factor``.
+
+    Damping is applied after the Craig-Bampton reduction, so this "block that
+    differs slightly from the model" costs no new FE build.
+    """
     key = (spec, round(factor, 4))
     if key not in _TRUTH_BLOCKS:
-        from pistonslap import fe_block
         from pistonslap.config import replace_path
-        from pistonslap.fe_block.config import load_block_config
-        cfg = load_block_config(spec)
-        cfg = replace_path(cfg, "material.youngs_modulus", cfg.material.youngs_modulus * factor)
-        builder = getattr(fe_block, "build_block", None) or getattr(fe_block, "FlexibleBlock")
-        _TRUTH_BLOCKS[key] = builder(cfg)
+        from pistonslap.engine_model.kinematics import skirt_heights_at_tdc
+        from pistonslap.explain.simulator import _block
+        base = _block(spec, engine)
+        cfg = replace_path(base.config, "damping.zeta", base.config.damping.zeta * factor)
+        _TRUTH_BLOCKS[key] = type(base)(cfg, engine, patch_heights_m=base.patch_heights_m)
     return _TRUTH_BLOCKS[key]
 
 
@@ -287,12 +314,11 @@ def run_trial(i, args, out: Path):
     t0 = time.perf_counter()
     work = out / "work" / f"trial_{i:03d}"
     work.mkdir(parents=True, exist_ok=True)
-    ops = DEFAULT_OPS if args.ops == 3 else tuple((s, l) for s in (1500.0, 2000.0, 3000.0)
-                                                  for l in (50.0, 80.0, 110.0))
+    ops = OPS[args.ops]
     paths, truth = make_recordings(i, args.seed, ops, work, args)
     t_rec = time.perf_counter() - t0
     recs = [Recording.read(p) for p in paths]          # blinded: /truth is not read
-    st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block),
+    st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),
                                   selector=SelectorSettings(max_terms=2),
                                   workers=args.workers, cache_dir=str(out / "sim_cache"))
     t1 = time.perf_counter()
@@ -348,15 +374,20 @@ def main(argv=None):
     ap.add_argument("--first", type=int, default=0, help="index of the first trial")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--out", default="benchmarks/out/explain")
-    ap.add_argument("--ops", type=int, choices=(3, 9), default=3, help="operating points per trial")
-    ap.add_argument("--cycles", type=int, default=2, help="engine cycles per explain simulation")
+    ap.add_argument("--ops", type=int, choices=(1, 2, 3, 9), default=3, help="operating points per trial")
+    ap.add_argument("--cycles", type=int, default=1, help="engine cycles per explain simulation")
     ap.add_argument("--rec-cycles", type=int, default=6, help="engine cycles per truth recording")
-    ap.add_argument("--block", default=None, help="block YAML/name (flexible block)")
+    ap.add_argument("--block", default="default", help="block YAML/name (flexible block)")
+    ap.add_argument("--step-s", type=float, default=None, help="solver step (s) for truth and model")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--summary", action="store_true", help="only summarise finished trials")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--coarse-block", action="store_true",
+                    help="use a coarse block (first-order mesh, 6 kHz reduction) written to OUT")
     args = ap.parse_args(argv)
     out = Path(args.out)
+    if args.coarse_block:
+        args.block = coarse_block_yaml(out / "coarse_block.yaml")
     rows = []
     for i in range(args.first, args.first + args.trials):
         fn = out / "trials" / f"trial_{i:03d}.json"

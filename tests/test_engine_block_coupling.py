@@ -7,7 +7,6 @@ Cartesian connectors, that the moving wall enters the gaps, and that the
 block's accelerations come back as the ``accel`` channel.
 """
 import numpy as np
-import pytest
 
 from pistonslap.engine_model import default_engine, simulate
 from pistonslap.engine_model.model import ModelOptions, PATCH_POINTS

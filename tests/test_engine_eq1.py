@@ -9,9 +9,13 @@ acceleration: against exact slider-crank kinematics the model matches to
 < 0.01%. At 3000 rpm / 50 N m (inertia-dominated) Eq. (1)'s truncation
 alone is 1.3% of peak (lambda = 0.30), and the model departs from Eq. (1)
 by exactly that; at the other eight points it is within 1%. With the real rod (mass and inertia) the side thrust departs from
-Eq. (1) by ~6-20% of peak: the rod's own inertia (its centre of gravity
-moves laterally and the rod rotates) loads the piston pin, which Eq. (1)
-ignores.
+Eq. (1) by 4-37% of peak (measured: 1500 rpm 4.0-7.5%, 2000 rpm 7.3-14%,
+3000 rpm 18-37%, largest at low load where inertia dominates): the rod is
+not the two-point mass Eq. (1) assumes. Its real rotational inertia about
+its centre of gravity (1.1e-3 kg m^2) is less than the 2-mass model's
+m a b (2.7e-3), so the torque needed to swing the rod (~omega^2 lambda sin
+theta) differs and loads the piston pin laterally; the departure grows with
+speed squared.
 """
 import numpy as np
 import pytest
@@ -87,9 +91,9 @@ def test_real_rod_departs_from_eq1_because_of_rod_inertia():
     assert dep_light < 0.01
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("rpm,load", SEED_POINTS)
 def test_lumped_rod_eq1_all_cylinders(rpm, load):
+    """All four cylinders (throws and firing order) of the whole engine, exact to < 0.01%."""
     eng = default_engine()
     r = _locked_run(eng, rpm, load, "lumped", cylinders=None)
     for c in range(1, 5):

@@ -4,8 +4,8 @@ import pytest
 
 from pistonslap.engine_model import default_engine, simulate
 from pistonslap.engine_model.forces import (ForceLawParams, cubic_step, python_connector_function,
-                                            python_coordinate_function, skirt_force,
-                                            symbolic_connector_function, symbolic_coordinate_function)
+                                            python_pair_function, skirt_force,
+                                            symbolic_connector_function, symbolic_pair_function)
 from pistonslap.engine_model.model import ModelOptions, PATCH_POINTS
 
 P = ForceLawParams.from_engine(default_engine())
@@ -57,22 +57,29 @@ def test_compiled_equals_python_pointwise():
     sc = exu.SystemContainer()
     mbs = sc.AddSystem()
     sym_cart = symbolic_connector_function(mbs, P)
-    sym_coord = symbolic_coordinate_function(mbs, P)
+    sym_pair = symbolic_pair_function(mbs, P)
     py_cart = python_connector_function(P)
-    py_coord = python_coordinate_function(P)
-    off = -5e-5
+    py_pair = python_pair_function(P)
     for g in GAPS:
         for v in RATES:
             film, contact = skirt_force(g, v, P)
             ref = -(film + contact)
             f_sym = sym_cart.Evaluate(mbs, 0.0, 0, [g, 0.0, 0.0], [v, 0.0, 0.0], [0, 0, 0], [0, 0, 0], [0, 0, 0])
             f_py = py_cart(mbs, 0.0, 0, [g, 0.0, 0.0], [v, 0.0, 0.0], [0, 0, 0], [0, 0, 0], [0, 0, 0])
-            c_sym = sym_coord.Evaluate(mbs, 0.0, 0, g + off, v, 0.0, 0.0, off, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            c_py = py_coord(mbs, 0.0, 0, g + off, v, 0.0, 0.0, off, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             tol = 1e-9 * max(1.0, abs(ref))
             assert abs(f_sym[0] - ref) < tol and abs(f_py[0] - ref) < tol
-            assert abs(c_sym - ref) < tol and abs(c_py - ref) < tol
             assert f_sym[1] == 0 and f_sym[2] == 0
+    # a skirt line: u = lateral displacement, c = clearance; F_major(c - u) - F_minor(c + u)
+    c = 5e-5
+    for u in np.linspace(-8e-5, 8e-5, 41):
+        for ud in RATES:
+            fm, cm = skirt_force(c - u, -ud, P)
+            fn, cn = skirt_force(c + u, ud, P)
+            ref = (fm + cm) - (fn + cn)
+            args = (mbs, 0.0, 0, u, ud, 0.0, 0.0, c, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            tol = 1e-9 * max(1.0, abs(ref))
+            assert abs(sym_pair.Evaluate(*args) - ref) < tol
+            assert abs(py_pair(*args) - ref) < tol
 
 
 def _run(**kw):

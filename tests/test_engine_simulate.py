@@ -103,3 +103,11 @@ def test_recording_channels_and_truth(rec, tmp_path):
     assert truth["clearance_m"]["1"] == pytest.approx(eng.radial_clearance(1))
     assert truth["engine"]["bore"] == eng.bore and truth["speed_rpm"] == RPM
     assert truth["solver"]["step_s"] == pytest.approx(1 / 204800)
+
+
+def test_plot_case_writes_the_case_plots(rec, tmp_path):
+    from pistonslap.engine_model.plots import plot_case
+    paths = plot_case(rec, tmp_path / "plots")
+    assert [p.name for p in paths] == ["forces.png", "lateral.png", "pressures.png", "side_thrust.png"]
+    for p in paths:
+        assert p.stat().st_size > 10_000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -86,3 +86,19 @@ def test_cycle_to_cycle_variation_is_seeded():
     p = a["pressure_1"].data.reshape(2, -1).max(axis=1)
     assert abs(p[0] / p[1] - 1) > 1e-3
     assert a.truth["seed"] == 0
+
+
+def test_misfire_removes_the_firing_slap():
+    eng = default_engine()
+    kw = dict(cycles=1, warmup_cycles=1, options=ModelOptions(cylinders=(2,)))
+    fired = simulate(eng, RPM, 80.0, **kw)
+    missed = simulate(eng, RPM, 80.0, misfire=(2,), **kw)
+    tdc = eng.firing_tdc_deg(2)
+    p_f, p_m = fired["pressure_2"].data.max(), missed["pressure_2"].data.max()
+    assert p_m < 0.5 * p_f
+    ch = fired["contact_force_2_top_major"]
+    ang = np.mod(np.arange(ch.data.size) / ch.fs * RPM * 6.0 - tdc, 720.0)
+    near = ang < 40.0
+    f = lambda r: (r["contact_force_2_top_major"].data + r["contact_force_2_bottom_major"].data)[near].max()
+    assert f(missed) < 0.7 * f(fired)
+    assert missed.truth["misfire"] == [2]

@@ -5,7 +5,6 @@ over the cycle after warm-up. One cylinder is enough: the cylinders do not
 interact with a rigid block and a prescribed crank speed.
 """
 import numpy as np
-import pytest
 
 from pistonslap.engine_model import default_engine, simulate
 from pistonslap.engine_model.model import ModelOptions, PATCH_POINTS

@@ -18,41 +18,51 @@ from pistonslap.engine_model import default_engine          # noqa: E402
 from pistonslap.explain.library import library_by_name      # noqa: E402
 from pistonslap.explain.pipeline import ExplainSettings, explain   # noqa: E402
 from pistonslap.explain.selector import SelectorSettings    # noqa: E402
-from pistonslap.explain.simulator import SimSettings, Simulator, _block   # noqa: E402
+from pistonslap.explain.simulator import SimJob, SimSettings, Simulator   # noqa: E402
 from pistonslap.recording import Channel, Recording         # noqa: E402
 
 SPEED, LOAD, FS = 2000.0, 80.0, 25600.0
-BLOCK = "default"
+STEP_S = 1.0 / FS      # coarse solver step: these tests check explain's logic, not the model's accuracy
 
 
-def _block_spec():
-    """The bundled block if there is one, else skip (explain needs an accel channel)."""
-    from pistonslap.fe_block.config import DATA_DIR
-    for name in ("default", "toyota_3sfe", "block"):
-        if (DATA_DIR / f"{name}.yaml").exists():
-            return name
-    files = sorted(DATA_DIR.glob("*.yaml")) if DATA_DIR.exists() else []
-    if files:
-        return files[0].stem
-    pytest.skip("no bundled block YAML (pistonslap/data/blocks) for the flexible block")
+def _coarse_block_config():
+    """A coarse block (first-order mesh, 6 kHz reduction): quick to build and to simulate."""
+    from pistonslap.fe_block.config import BlockConfig, BlockMesh, Reduction
+    return BlockConfig(name="explain_test", description="coarse block for explain tests",
+                       mesh=BlockMesh(maxh=0.05, maxh_bore=0.025, maxh_sensor=0.02, order=1),
+                       reduction=Reduction(cutoff_hz=6000.0, max_modes=60))
 
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
-    spec = _block_spec()
+    from pistonslap.engine_model.kinematics import skirt_heights_at_tdc
+    from pistonslap.fe_block.block import FlexibleBlock
     eng = default_engine()
-    blk = _block(spec, eng)
-    sim = Simulator(SimSettings(cycles=2, block=spec), workers=1,
+    blk = FlexibleBlock(_coarse_block_config(), eng, patch_heights_m=skirt_heights_at_tdc(eng))
+    sim = Simulator(SimSettings(cycles=2, block=blk, step_s=STEP_S), workers=1,
                     cache_dir=tmp_path_factory.mktemp("simcache"))
-    yield {"engine": eng, "block": blk, "spec": spec, "sim": sim,
+    # one real simulation of the nominal model serves as the hidden "truth" of the
+    # tests below (each adds its own effect and the nuisances: noise, gain error);
+    # it is the very run explain's model evaluation of the nominal engine needs, so
+    # the default suite pays for one simulation
+    base = sim.run([SimJob(eng, SPEED, LOAD, 2, 0)])[0]
+    yield {"engine": eng, "block": blk, "sim": sim, "base": base,
            "dir": tmp_path_factory.mktemp("explain")}
     sim.close()
 
 
-def _truth(env, engine, *, seed=11, filt=None, impact=None, noise=0.03, gain=1.15):
-    rec = simulate_mod.simulate(engine, SPEED, LOAD, cycles=5, warmup_cycles=1, fs=FS, seed=seed,
-                                block=env["block"])
-    rec.channels = {k: v for k, v in rec.channels.items() if k in ("accel", "tacho", "pressure_1")}
+def _truth(env, *, seed=11, rec=None, filt=None, impact=None, noise=0.03, gain=1.15):
+    """A blinded 'measurement': accel + tacho + pressure_1 (no crank-angle channel)."""
+    rec = rec if rec is not None else env["base"]
+    # a test-bed recording does not start on the tacho edge: the steady, deterministic run
+    # is extended periodically by 15 ms at both ends, so the first edge (crank 0) is seen
+    pad = int(0.015 * FS)
+    chans = {}
+    for k in ("accel", "tacho", "pressure_1"):
+        c = rec[k]
+        chans[k] = Channel(np.concatenate([c.data[-pad:], c.data, c.data[:pad]]), c.fs, c.unit,
+                           c.quantity, c.cylinder, c.location)
+    rec = Recording(rec.speed_rpm, rec.load_Nm, rec.engine, "measurement", chans)
     if filt is not None:
         rec = filt[0].transform(rec, filt[1])
     a = rec["accel"]
@@ -63,7 +73,6 @@ def _truth(env, engine, *, seed=11, filt=None, impact=None, noise=0.03, gain=1.1
     x = gain * x
     x = x + noise * np.std(x) * rng.standard_normal(x.size)
     rec.channels["accel"] = Channel(x, a.fs, a.unit, a.quantity)
-    rec.source = "measurement"
     return rec
 
 
@@ -74,7 +83,7 @@ def _run(env, recs, library, name, **kw):
 
 
 def test_null_says_nothing_missing(env):
-    rec = _truth(env, env["engine"])
+    rec = _truth(env)
     rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "null")
     assert rep["verdict"] == "nothing missing", rep["mismatch"]
     assert rep["found"] == [] and rep["unexplained"] == []
@@ -89,7 +98,7 @@ def test_null_says_nothing_missing(env):
 def test_sensor_resonance_is_found_and_fitted(env):
     cand = library_by_name(["sensor_resonance"])[0]
     true = {"frequency_hz": 5200.0, "damping_ratio": 0.05}
-    rec = _truth(env, env["engine"], filt=(cand, true), seed=12)
+    rec = _truth(env, filt=(cand, true), seed=12)
     rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "sensor")
     assert rep["found"] and rep["found"][0]["physics"] == "sensor_resonance"
     f = rep["found"][0]["parameters"]["frequency_hz"]
@@ -107,13 +116,13 @@ def test_extra_impact_is_unexplained_at_its_window(env):
         t = np.arange(rec["accel"].data.size) / FS
         amp = 3.0 * np.std(rec["accel"].data)
         add = np.zeros_like(t)
-        for t0c in fp.times_s:
+        for t0c in np.concatenate([[fp.times_s[0] - 120.0 / SPEED], fp.times_s]):
             t0 = t0c + (500.0 / 720.0) * (120.0 / SPEED)    # 500 deg after cylinder-1 firing TDC
             m = (t >= t0) & (t < t0 + 0.008)
             add[m] += amp * np.sin(2 * np.pi * 4500.0 * (t[m] - t0)) * np.exp(-(t[m] - t0) / 0.0008)
         return add
 
-    rec = _truth(env, env["engine"], impact=impact, seed=13)
+    rec = _truth(env, impact=impact, seed=13)
     rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "impact")
     assert rep["found"] == []
     assert rep["unexplained"], rep["mismatch"]
@@ -123,12 +132,14 @@ def test_extra_impact_is_unexplained_at_its_window(env):
     assert u["band_hz"][0] <= 4500.0 <= u["band_hz"][1]
 
 
+@pytest.mark.slow
 def test_model_physics_recovered(env):
     """A large ignition-timing change is named and its value recovered (one candidate pair)."""
     eng = env["engine"]
     true = 7.0
     truth_eng = eng.with_overrides({"combustion.ignition_offset_deg": true})
-    rec = _truth(env, truth_eng, seed=14)
+    base = env["sim"].run([SimJob(truth_eng, SPEED, LOAD, 2, 0)])[0]
+    rec = _truth(env, rec=base, seed=14)
     rep = _run(env, [rec], ["ignition_timing", "clearance"], "ignition", shortlist=1)
     assert rep["found"] and rep["found"][0]["physics"] == "ignition_timing"
     v = rep["found"][0]["parameters"]["ignition_offset_deg"]["value"]

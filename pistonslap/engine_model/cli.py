@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 from ..config import ConfigError
@@ -73,13 +74,15 @@ def _cmd_simulate(args) -> int:
         if args.verbose:
             print(f"\r  {100 * frac:5.1f}%", end="", file=sys.stderr, flush=True)
 
+    t0 = time.perf_counter()
     rec = simulate(eng, args.speed, args.load, cycles=args.cycles, warmup_cycles=args.warmup,
                    fs=args.fs, misfire=misfire, seed=args.seed, outputs=args.outputs, progress=progress)
+    elapsed = time.perf_counter() - t0
     if args.verbose:
         print(file=sys.stderr)
     path = rec.write(out)
-    print(f"wrote {path} ({len(rec.channels)} channels, {args.cycles} cycles, "
-          f"{rec.truth['solver']['wall_s']:.1f} s solver wall time)")
+    print(f"wrote {path} ({len(rec.channels)} channels, {args.cycles} cycles after {args.warmup} warm-up, "
+          f"{elapsed:.1f} s)")
     if args.plots:
         from .plots import plot_case
         for p in plot_case(rec, args.plots):

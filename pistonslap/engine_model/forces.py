@@ -146,27 +146,36 @@ def symbolic_connector_function(mbs, p: ForceLawParams):
 
 # -- coordinate connectors (rigid block) --------------------------------------
 # With a rigid block the walls do not move, and the lateral position of a skirt
-# point is, for small tilt, a linear combination of the piston node's
-# coordinates: x_s = x + l_x - l_y phi (error l_x phi^2 / 2 < 0.1 um for
-# |phi| < 2 mrad). An ObjectConnectorCoordinateSpringDamperExt with
-# factor1 = -side on x, factor0 = -side l_y on phi and offset = -clearance
-# then has displacement - offset = gap, so the same scalar law applies. It is much
-# cheaper per evaluation than a Cartesian connector (scalar in, scalar out).
+# line at height l_y above the piston's centre of gravity is, for small tilt,
+# a linear combination of the piston node's coordinates: u = x - l_y phi
+# (error l_x phi^2 / 2: 0.02 um at the ~1 mrad of normal clearance, ~1 um at
+# the 7-12 mrad a 3x-6x worn bore reaches, which moves peak forces by < 2%;
+# tests/test_engine_forcelaw.py). Both points of a line (major and minor
+# side) see the same u: gap_major = c - u, gap_minor = c + u. So one
+# ObjectConnectorCoordinateSpringDamperExt per skirt line (factor1 = 1 on x,
+# factor0 = l_y on phi, offset = clearance c) carries both points' laws and
+# returns F_major - F_minor: 2 cheap scalar elements per piston instead of 4
+# Cartesian connectors.
 
-def python_coordinate_function(p: ForceLawParams):
-    """Plain-Python ``springForceUserFunction`` of ObjectConnectorCoordinateSpringDamperExt."""
+def python_pair_function(p: ForceLawParams):
+    """Plain-Python ``springForceUserFunction`` of a skirt line (major + minor point).
+
+    ``displacement`` = u (m), ``velocity`` = du/dt, ``offset`` = clearance c;
+    returns F_major(c - u) - F_minor(c + u) (Exudyn applies -f on x, +f l_y on phi).
+    """
     law = python_connector_function(p)
 
     def uf(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset, velocityOffset,
            dynamicFrictionForce, staticFrictionOffsetForce, exponentialDecayStatic,
            viscousFrictionFactor, frictionProportionalZone):
-        # Exudyn passes the displacement without the offset subtracted
-        return law(mbs, t, itemNumber, [displacement - offset, 0, 0], [velocity, 0, 0], None, None, None)[0]
+        f_major = -law(mbs, t, itemNumber, [offset - displacement, 0, 0], [-velocity, 0, 0], None, None, None)[0]
+        f_minor = -law(mbs, t, itemNumber, [offset + displacement, 0, 0], [velocity, 0, 0], None, None, None)[0]
+        return f_major - f_minor
     return uf
 
 
-def symbolic_coordinate_function(mbs, p: ForceLawParams):
-    """Compiled (symbolic) version of :func:`python_coordinate_function`; keep the result alive."""
+def symbolic_pair_function(mbs, p: ForceLawParams):
+    """Compiled (symbolic) version of :func:`python_pair_function`; keep the result alive."""
     import exudyn as exu
     from exudyn.advancedUtilities import CreateSymbolicUserFunction
     esym = exu.symbolic
@@ -174,15 +183,15 @@ def symbolic_coordinate_function(mbs, p: ForceLawParams):
     kc, a, ve = p.contact_stiffness, p.restitution_factor, p.v_eps
     inv = 1.0 / (ge - gf)
 
-    def springForceUserFunction(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset,
-                                velocityOffset, dynamicFrictionForce, staticFrictionOffsetForce,
-                                exponentialDecayStatic, viscousFrictionFactor, frictionProportionalZone):
-        g = displacement - offset       # Exudyn passes it without the offset subtracted
-        gd = velocity
+    def law(g, gd):
         s = esym.min(esym.max((g - gf) * inv, 0.0), 1.0)
         film = (1.0 - s * s * (3.0 - 2.0 * s)) * (kf * (ge - g) - cf * gd)
         d = esym.max(-g, 0.0)
-        contact = kc * (1.0 - a * esym.tanh(2.5 * gd / ve)) * d * esym.sqrt(d)
-        return -(film + contact)
+        return film + kc * (1.0 - a * esym.tanh(2.5 * gd / ve)) * d * esym.sqrt(d)
+
+    def springForceUserFunction(mbs, t, itemNumber, displacement, velocity, stiffness, damping, offset,
+                                velocityOffset, dynamicFrictionForce, staticFrictionOffsetForce,
+                                exponentialDecayStatic, viscousFrictionFactor, frictionProportionalZone):
+        return law(offset - displacement, -velocity) - law(offset + displacement, velocity)
     return CreateSymbolicUserFunction(mbs, springForceUserFunction, "springForceUserFunction",
                                       itemTypeName="ObjectConnectorCoordinateSpringDamperExt")

@@ -1,27 +1,43 @@
 """The Exudyn crank train: crankshaft + flywheel, con rods, pistons with secondary motion, skirt forces.
 
-Planar (x-y) rigid bodies per cylinder; all cylinders share the crank body,
-their throws set by the firing order. The planar mechanisms overlap in the
-x-y plane (they never touch each other); the block's patch markers carry
-each cylinder's real z, and only x components of the skirt connectors are
-used, so the forces reach the block at their real points.
+Planar (x-y) rigid bodies per cylinder; all cylinders share the crank, their
+throws set by the firing order. The planar mechanisms overlap in the x-y
+plane (they never touch each other); the block's patch markers carry each
+cylinder's real z, and only x components of the skirt forces are used, so
+the forces reach the block at their real points.
 
 Bodies and joints (per cylinder i):
 
-* crank (one body, 3 coords; x, y held by coordinate constraints): rotation
-  prescribed at constant speed (``ObjectConnectorCoordinate`` at velocity
-  level) or driven: crank + flywheel inertia, gas torque, and a dynamometer
-  torque ``-(load + friction) - K (w - w0)``.
-* con rod: 2D rigid body, revolute joints at the crank pin and piston pin.
+* crank: one ``ObjectRotationalMass1D`` about the fixed crank axis (1
+  coordinate, the cylinder-1 crank angle), crank + flywheel inertia. Speed
+  prescribed (``ObjectConnectorCoordinate`` at velocity level) or driven: gas
+  torque against a dynamometer torque ``-(load + friction) - K (w - w0)``.
+* con rod: 2D rigid body, ``ObjectJointRevolute2D`` at crank pin and piston pin.
 * piston: 2D rigid body at its centre of gravity with lateral translation x,
   axial y and tilt phi about z; the pin sits ``pin_offset`` towards +x.
   Optional pin friction: a regularised Coulomb torque between rod and piston
   rotations, ``mu r_pin |F_pin|`` with the pin force of the previous step.
-* four skirt points (top/bottom x major/minor), each an
-  ``ObjectConnectorCartesianSpringDamper`` to the block's patch marker with the
-  force law of :mod:`.forces` (compiled symbolic or plain Python).
-* gas force ``(p - p_crankcase) A`` on the crown centre, updated every step
-  from the pressure trace at the crank angle of the step's end.
+* four skirt points (top/bottom x major/minor) with the force law of
+  :mod:`.forces`, compiled (Exudyn symbolic) or plain Python, as either
+  - ``connectors``: an ``ObjectConnectorCartesianSpringDamper`` from the skirt
+    point to the block's patch marker (exact tilt kinematics; needed for a
+    flexible block, whose patch markers move), or
+  - ``coordinate`` (default for the rigid block, faster): one
+    ``ObjectConnectorCoordinateSpringDamperExt`` per skirt line (top, bottom)
+    on the piston's x and tilt coordinates carrying both the major and the
+    minor point (gaps c -/+ (x - l_y phi), small-tilt kinematics; differs
+    from exact by l_x phi^2/2, i.e. < 2% in peak forces up to 6x clearance).
+* gas force ``(p - p_crankcase) A`` along -y at the crown centre, updated
+  every step from the pressure trace at the crank angle of the step's end.
+
+Solver: implicit generalized-alpha (spectral radius 0.9), modified Newton
+with relative tolerance 1e-5 and a Jacobian update whenever an iteration
+contracts the residual by less than 0.02 (Exudyn's defaults 1e-8 / 0.5 take
+~6.8 Newton iterations per step with stale Jacobians instead of ~2.9; the
+lateral motion then differs by 0.02 um at normal clearance (2.4 um in the
+bouncing of a 6x-worn bore), side thrust by < 10 N, peak forces by < 0.7%).
+Near-massless bodies (the ``rod="lumped"`` check) need 1e-8 for accurate
+constraint forces.
 """
 from __future__ import annotations
 
@@ -32,8 +48,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import ConfigError, check_choice, check_positive, check_range
-from .forces import (ForceLawParams, python_connector_function, python_coordinate_function, skirt_force,
-                     symbolic_connector_function, symbolic_coordinate_function)
+from .forces import (ForceLawParams, python_connector_function, python_pair_function, skirt_force,
+                     symbolic_connector_function, symbolic_pair_function)
 from .kinematics import skirt_heights_at_tdc, slider_state
 
 PATCH_POINTS = ("top_major", "bottom_major", "top_minor", "bottom_minor")
@@ -55,9 +71,10 @@ class ModelOptions:
     speed_mode : None = ``engine.crank.speed_mode``; "prescribed" or "driven"
     skirt_elements : "connectors" (one CartesianSpringDamper per skirt point to the
         block's patch marker; exact tilt kinematics; needed for a flexible
-        block), "coordinate" (one coordinate spring-damper per skirt point on
-        the piston's x and tilt coordinates, small-tilt kinematics; rigid
-        block only, cheaper), "auto" = coordinate for a rigid block
+        block), "coordinate" (one coordinate spring-damper per skirt line, top
+        and bottom, each carrying its major and minor point, on the piston's
+        x and tilt coordinates, small-tilt kinematics; rigid block only,
+        cheaper), "auto" = coordinate for a rigid block
     newton_relative_tolerance, newton_contractivity : modified-Newton settings
         (a Jacobian update is forced when an iteration contracts the residual
         less than ``newton_contractivity``; see the benchmark for the costs)
@@ -130,10 +147,10 @@ class CrankTrainModel:
     speed_rpm, load_Nm : float
         Mean speed and brake torque (the latter only loads a driven crank;
         the pressures already follow it).
-    pressure : object with ``crank_deg`` (m,) over [0, 720) and ``p``
-        (n_cycles, n_cyl, m), absolute Pa, in cylinder-1 crank angle
-        (see :func:`pistonslap.engine_model.pressure.pressures`). Cycle k of
-        the run uses ``p[k % n_cycles]``.
+    pressure : PressureTrace
+        From :func:`pistonslap.engine_model.pressure.pressures` (absolute Pa
+        per cylinder in cylinder-1 crank angle); cycle k of the run uses its
+        cycle ``k % n_cycles``.
     block : object with ``add_to_mbs(mbs) -> BlockHandles``; None = rigid
     step_s : float, solver step (s)
     options : ModelOptions
@@ -180,7 +197,7 @@ class CrankTrainModel:
 
     # -- construction ---------------------------------------------------------
     def _build(self):
-        exu, eii, mbs, eng = self._exu, self._eii, self.mbs, self.engine
+        eii, mbs, eng = self._eii, self.mbs, self.engine
         R, l = eng.crank_radius, eng.conrod.length
         e = eng.piston.pin_offset
         w = self.omega
@@ -197,37 +214,36 @@ class CrankTrainModel:
         nGround = mbs.AddNode(eii.NodePointGround(referenceCoordinates=[0, 0, 0]))
         mGroundCoord = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nGround, coordinate=0))
 
-        # crank: node at the crank axis, rotation coordinate = cylinder-1 crank angle (rad)
-        # a 1-coordinate rotor about the fixed crank axis (no constraints needed to hold it)
+        # crank: a 1-coordinate rotor about the fixed crank axis (nothing to constrain);
+        # its coordinate is the cylinder-1 crank angle (rad)
         nCrank = mbs.AddNode(eii.Node1D(referenceCoordinates=[0.0], initialVelocities=[w]))
         oCrank = mbs.AddObject(eii.ObjectRotationalMass1D(nodeNumber=nCrank, inertia=crank_inertia,
                                                           referencePosition=[0, 0, 0]))
-        crank_coord = {2: mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nCrank, coordinate=0))}
+        mCrankAngle = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nCrank, coordinate=0))
         if self.speed_mode == "prescribed":
-            mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, crank_coord[2]],
+            mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[mGroundCoord, mCrankAngle],
                                                         velocityLevel=True, offset=w))
         else:
             # dynamometer: proportional speed governor plus the brake and friction torque
             mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
-                markerNumbers=[mGroundCoord, crank_coord[2]],
+                markerNumbers=[mGroundCoord, mCrankAngle],
                 damping=eng.crank.governor_gain, velocityOffset=w))
             # the pressures were solved for brake torque = indicated - friction (fmep),
             # so this torque balances the mean gas torque; only the modelled cylinders' share
             fmep = getattr(self.pressure, "fmep_Pa", eng.combustion.fmep_Pa)
             friction_torque = fmep * eng.displacement / (4.0 * math.pi)
             share = len(self.cylinders) / eng.n_cylinders
-            mbs.AddLoad(eii.LoadCoordinate(markerNumber=crank_coord[2],
+            mbs.AddLoad(eii.LoadCoordinate(markerNumber=mCrankAngle,
                                            load=-(self.load_Nm + friction_torque) * share))
         self.nCrank = nCrank
 
         symbolic = self.options.force_law == "symbolic"
-        force_uf = None
         if self.skirt_elements == "connectors":
             force_uf = (symbolic_connector_function(mbs, self.law) if symbolic
                         else python_connector_function(self.law))
         else:
-            force_uf = (symbolic_coordinate_function(mbs, self.law) if symbolic
-                        else python_coordinate_function(self.law))
+            force_uf = (symbolic_pair_function(mbs, self.law) if symbolic
+                        else python_pair_function(self.law))
         self._keep.append(force_uf)
 
         self.nPiston, self.oPinJoint, self.lGas, self.connectors = {}, {}, {}, {}
@@ -276,13 +292,12 @@ class CrankTrainModel:
                 if self.skirt_elements == "coordinate":
                     mX = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=0))
                     mPhi = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=nP, coordinate=2))
-                    for pt in PATCH_POINTS:
-                        side = 1.0 if pt.endswith("major") else -1.0
-                        h = eng.piston.skirt_top_above_pin if pt.startswith("top") else eng.piston.skirt_bottom_above_pin
-                        # displacement - offset = -side (x - l_y phi) + clearance = gap (small tilt)
-                        self.connectors[(cyl, pt)] = mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
-                            markerNumbers=[mPhi, mX], factor0=-side * (h - cg),
-                            factor1=-side, offset=-clearance, springForceUserFunction=force_uf))
+                    for line, h in (("top", eng.piston.skirt_top_above_pin),
+                                    ("bottom", eng.piston.skirt_bottom_above_pin)):
+                        # displacement = x - l_y phi (small tilt), offset = clearance; see forces.py
+                        self.connectors[(cyl, line)] = mbs.AddObject(eii.ObjectConnectorCoordinateSpringDamperExt(
+                            markerNumbers=[mPhi, mX], factor0=h - cg, factor1=1.0, offset=clearance,
+                            springForceUserFunction=force_uf))
                 for pt in (PATCH_POINTS if self.skirt_elements == "connectors" else ()):
                     side = 1.0 if pt.endswith("major") else -1.0
                     h = eng.piston.skirt_top_above_pin if pt.startswith("top") else eng.piston.skirt_bottom_above_pin
@@ -308,10 +323,12 @@ class CrankTrainModel:
     def _add_sensors(self):
         exu, eii, mbs = self._exu, self._eii, self.mbs
         OVT = exu.OutputVariableType
-        self.sCrank = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nCrank, storeInternal=True,
-                                                   outputVariableType=OVT.Coordinates_t))
-        self.sCrankPos = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nCrank, storeInternal=True,
-                                                      outputVariableType=OVT.Coordinates))
+        self.sCrank = self.sCrankPos = None
+        if self.speed_mode == "driven":     # prescribed: the angle is omega t exactly
+            self.sCrank = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nCrank, storeInternal=True,
+                                                       outputVariableType=OVT.Coordinates_t))
+            self.sCrankPos = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nCrank, storeInternal=True,
+                                                          outputVariableType=OVT.Coordinates))
         self.sPos, self.sVel, self.sPin = {}, {}, {}
         for cyl in self.cylinders:
             self.sPos[cyl] = mbs.AddSensor(eii.SensorNode(nodeNumber=self.nPiston[cyl], storeInternal=True,
@@ -433,12 +450,15 @@ class CrankTrainModel:
     def _collect(self, wall, stats, accel_period) -> RawResult:
         mbs, eng = self.mbs, self.engine
         get = mbs.GetSensorStoredData
-        cr = get(self.sCrankPos)
-        t = cr[:, 0]
-        keep = np.ones(t.size, dtype=bool)     # includes the initial state at t = 0
-        t = t[keep]
-        crank_deg = np.degrees(cr[keep, 1])
-        crank_speed = get(self.sCrank)[keep, 1]
+        first = get(self.sPos[self.cylinders[0]])
+        t = first[:, 0]                        # includes the initial state at t = 0
+        keep = np.ones(t.size, dtype=bool)
+        if self.sCrankPos is None:
+            crank_deg = np.degrees(self.omega * t)
+            crank_speed = np.full(t.size, self.omega)
+        else:
+            crank_deg = np.degrees(get(self.sCrankPos)[:, 1])
+            crank_speed = get(self.sCrank)[:, 1]
         cg = eng.piston.cg_above_pin
         e = eng.piston.pin_offset
         px, py, tilt, thrust, gas = {}, {}, {}, {}, {}
@@ -448,7 +468,7 @@ class CrankTrainModel:
             vel = get(self.sVel[cyl])[keep, 1:]
             ref = np.asarray(mbs.GetNodeParameter(self.nPiston[cyl], "referenceCoordinates"))
             x, y, phi = pos[:, 0] + ref[0], pos[:, 1] + ref[1], pos[:, 2] + ref[2]
-            vx, vy, wphi = vel[:, 0], vel[:, 1], vel[:, 2]
+            vx, wphi = vel[:, 0], vel[:, 2]
             c, s = np.cos(phi), np.sin(phi)
             # pin position (local (e, -cg)); lateral displacement of the axis at pin height
             px[cyl] = x + (-s * (-cg))

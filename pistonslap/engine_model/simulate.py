@@ -1,7 +1,6 @@
 """One simulated operating point -> a :class:`pistonslap.recording.Recording`."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -200,8 +199,9 @@ def _to_recording(engine, raw: RawResult, trace, model, speed_rpm, load_Nm, fs, 
                    "speed_mode": model.speed_mode, "secondary_motion": bool(opts.secondary_motion),
                    "rod": opts.rod, "newton_relative_tolerance": opts.newton_relative_tolerance,
                    "newton_contractivity": opts.newton_contractivity,
-                   "spectral_radius": opts.spectral_radius, "wall_s": float(raw.wall_s),
-                   **{k: v for k, v in raw.solver_stats.items() if v is not None}},
+                   "spectral_radius": opts.spectral_radius,
+                   # deterministic counts only (timings would make equal cases differ)
+                   **{k: v for k, v in raw.solver_stats.items() if v is not None and not k.endswith("_s")}},
     }
     desc = (f"simulated {engine.name} at {speed_rpm:g} rpm, {load_Nm:g} N m; clearance factors "
             f"{list(engine.clearance.factors)}" + (f"; misfire {list(misfire)}" if misfire else ""))

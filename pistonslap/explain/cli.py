@@ -14,12 +14,17 @@ def register(subparsers):
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings, one per operating point")
     p.add_argument("--engine", required=True, help="engine YAML (or a bundled name)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--block", default=None, help="block YAML or bundled name for the flexible block")
+    p.add_argument("--block", default="default",
+                   help="block YAML or bundled name of the flexible block the model uses "
+                        "(default: 'default', the block of the block defaults)")
     p.add_argument("--library", default=None,
                    help="comma-separated candidate names (default: the whole library)")
     p.add_argument("--fit-ops", type=int, default=None,
                    help="operating points used for fitting (default: a third, at least one)")
-    p.add_argument("--cycles", type=int, default=2, help="engine cycles per simulation (default 2)")
+    p.add_argument("--cycles", type=int, default=1,
+                   help="engine cycles kept per model simulation, after one warm-up cycle (default 1)")
+    p.add_argument("--step-s", type=float, default=None,
+                   help="solver step of the model simulations, s (default: simulate's)")
     p.add_argument("--workers", type=int, default=2, help="simulation processes (default 2)")
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="simulation cache folder (default: DIR/sim_cache)")
@@ -55,7 +60,9 @@ def _run(args) -> int:
             print(f"[{time.perf_counter() - t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
 
     out = Path(args.out)
-    st = ExplainSettings(sim=SimSettings(cycles=args.cycles, fs=fs, block=args.block),
+    if args.step_s is not None and not args.step_s > 0:
+        raise ConfigError("--step-s", args.step_s, "> 0 (s)")
+    st = ExplainSettings(sim=SimSettings(cycles=args.cycles, fs=fs, block=args.block, step_s=args.step_s),
                          selector=SelectorSettings(max_terms=args.max_terms),
                          library=tuple(s.strip() for s in args.library.split(",")) if args.library else None,
                          n_fit=args.fit_ops, workers=args.workers,

@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 
+import math
+
 import numpy as np
 
 from ..config import ConfigError, PistonslapError
@@ -169,22 +171,36 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     :class:`PistonslapError` naming what is missing or too short.
     """
     from scipy.ndimage import map_coordinates
-    from ..signal.angular import angular_resample
     spec = spec or FeatureSpec()
     accel = rec[spec.channel]
-    fp = _firing(rec, accel, spec)
-    pulses = np.asarray(fp.all_pulses_s, dtype=float)
     bands = spec.bands_for(accel.fs)
     nw = spec.n_windows
     spc = spec.samples_per_cycle
     x = accel.data
     lo, hi = spec.common_band_hz
     hi = min(hi, 0.45 * accel.fs)
-    # crank-angle sample times once (tacho spline); every band is read at those times
-    ang = angular_resample(_band_envelope(x, accel.fs, lo, hi), accel.fs, pulses, spc,
-                           pulses_per_cycle=2, min_cycles=1)
-    n_c = ang.cycles.shape[0]
-    coords = [ang.times_s.ravel() * accel.fs]
+    if "crank_angle" in rec and rec["crank_angle"].fs == accel.fs:
+        # a simulation knows its crank angle exactly (an ideal encoder); it spans whole
+        # cycles of a steady run, so it is extended periodically against filter edge effects
+        times, method, note = _encoder_times(rec["crank_angle"].data, accel.fs, spc)
+        n_per = int(round((times[-1, -1] - times[0, 0]) * accel.fs * spc / (spc - 1)))
+        m = min(x.size, int(0.02 * accel.fs)) if abs(n_per - x.size) <= 2 else 0
+        if m:
+            x = np.concatenate([x[-m:], x, x[:m]])
+            times = times + m / accel.fs
+        env_c = _band_envelope(x, accel.fs, lo, hi)
+    else:
+        env_c = _band_envelope(x, accel.fs, lo, hi)
+        times, method, note = _tacho_times(rec, accel, env_c, spc)
+        # cycles within 10 ms of either end carry filter edge effects: dropped while others remain
+        edge = 0.01
+        ok = (times[:, 0] >= edge) & (times[:, -1] <= (x.size - 1) / accel.fs - edge)
+        if ok.any():
+            times = times[ok]
+    n_c = times.shape[0]
+    coords = [times.ravel() * accel.fs]
+    crank_deg = np.arange(spc) * (720.0 / spc)
+    env_cycles = map_coordinates(env_c, coords, order=3, mode="nearest").reshape(n_c, spc)
     energies = []
     for blo, bhi in bands:
         env = _band_envelope(x, accel.fs, blo, bhi)
@@ -193,6 +209,31 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
         energies.append(np.maximum(vals.reshape(n_c, nw, spc // nw).mean(axis=2), 0.0))
     energy = np.stack(energies)
     return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,
-                   energy=energy, crank_deg=ang.crank_deg, envelope_cycles=ang.cycles,
+                   energy=energy, crank_deg=crank_deg, envelope_cycles=env_cycles,
                    speed_rpm=float(rec.speed_rpm), load_Nm=float(rec.load_Nm),
-                   firing_method=fp.method, notes=[fp.ambiguity])
+                   firing_method=method, notes=[note])
+
+
+def _encoder_times(crank_deg: np.ndarray, fs: float, spc: int):
+    """Sample times (n_cycles, spc) s of whole 720-deg cycles from a crank-angle channel (deg)."""
+    th = np.unwrap(np.asarray(crank_deg, float), period=720.0)
+    if np.any(np.diff(th) <= 0):
+        raise PistonslapError("crank_angle: not increasing; cannot put the signal on crank angle")
+    t = np.arange(th.size) / fs
+    step = th[-1] - th[-2]
+    th0 = math.ceil((th[0] - 1e-6) / 720.0) * 720.0
+    # the last cycle may end one sample short of the next TDC
+    n_c = int(math.floor((th[-1] + step * 1.001 - th0) / 720.0))
+    if n_c < 1:
+        raise PistonslapError("crank_angle: no complete 720-deg cycle in the recording")
+    grid = th0 + np.arange(n_c * spc) * (720.0 / spc)
+    times = np.interp(grid, th, t).reshape(n_c, spc)
+    return times, "crank angle channel", "crank angle from the crank_angle channel (simulation)"
+
+
+def _tacho_times(rec, accel, env_c, spc):
+    from ..signal.angular import angular_resample
+    fp = _firing(rec, accel, None)
+    ang = angular_resample(env_c, accel.fs, np.asarray(fp.all_pulses_s, float), spc,
+                           pulses_per_cycle=2, min_cycles=1)
+    return ang.times_s, fp.method, fp.ambiguity

@@ -217,7 +217,7 @@ class CombustionVariability(ModelCandidate):
     name = "combustion_variability"
     parameters = (Parameter("cov_peak_pressure", "1", 0.0, 0.25, 0.0, start=0.05, tolerance=0.01),)
     signature = "cycle-to-cycle jitter of slap amplitude and timing (scatter, not the mean)"
-    min_cycles = 6
+    min_cycles = 4
 
     def overrides(self, engine, v):
         return {"combustion.cov_peak_pressure": v["cov_peak_pressure"]}

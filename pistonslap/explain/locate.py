@@ -143,7 +143,9 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
         (m_rec >= 0.1 * m_rec.max(axis=1, keepdims=True)) & (m_rec >= 30.0 * quiet[:, None])
     sr, dof_r = _scatter(rec.energy, loud, quiet)
     sm, dof_m = _scatter(sim.energy, loud)
-    if rec.n_cycles >= 3 and sim.n_cycles >= 2:
+    # a one-cycle simulation has no scatter estimate: taken as none (a deterministic
+    # model), which is what it is unless it has cycle-to-cycle variation
+    if rec.n_cycles >= 3:
         fr = 0.5 * np.log(sr ** 2 + st.scatter_floor ** 2)
         fm = 0.5 * np.log(sm ** 2 + st.scatter_floor ** 2)
         # SE of ln(std) ~ 1/sqrt(2 dof), only on the part of the spread above the floor

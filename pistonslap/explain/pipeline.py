@@ -122,8 +122,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             f"{len(scat)} band(s)")
 
         selector = Selector(problem, fit_ops, st.selector, progress=say)
-        base_fit_comps = [base_all[i] for i in fit_ops]
-        base_fit = selector._result({}, base_fit_comps)
+        base_fit = selector.evaluate({}, "the model as given")   # gain fitted on the fit ops
         mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
         selector.sig_mask = np.broadcast_to(mask, (len(fit_ops),) + mask.shape)
         if mismatch or scat:

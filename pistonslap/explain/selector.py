@@ -40,10 +40,12 @@ __all__ = ["SelectorSettings", "FitResult", "Selector"]
 @dataclass(frozen=True)
 class SelectorSettings:
     max_terms: int = 2
-    shortlist: int = 3
+    shortlist: int = 2
     probe: float = 0.15          #: probe step in unit coordinates
-    fd_step: float = 0.03        #: Jacobian step in unit coordinates
-    max_nfev_model: int = 6      #: least-squares evaluations when simulations are involved
+    two_sided_probes: bool = False  #: probe both directions (twice the simulations)
+    fd_step: float = 0.03        #: Jacobian step in unit coordinates (model physics)
+    fd_step_filter: float = 0.005  #: the same for post-simulation filters (cheap, sharp)
+    max_nfev_model: int = 4      #: least-squares evaluations when simulations are involved
     max_nfev_filter: int = 40
     bic_margin: float = 10.0     #: extra BIC drop needed to add a term (correlated features)
     min_explained: float = 0.3   #: share of the located excess chi2 a new term must remove
@@ -143,11 +145,13 @@ class Selector:
         def fun(x):
             return batch([np.asarray(x, float)])[0]
 
+        kinds = [self.p.library[n].kind for n, _ in self._params(names)]
+
         def jac(x):
             x = np.asarray(x, float)
-            h = self.st.fd_step
             pts = []
             for i in range(x.size):
+                h = self.st.fd_step if kinds[i] == "model" else self.st.fd_step_filter
                 xi = x.copy()
                 xi[i] = x[i] + h if x[i] + h <= 1.0 else x[i] - h
                 pts.append(xi)
@@ -226,7 +230,11 @@ class Selector:
                     base = {p.name: (p.nominal if p.nominal is not None else p.start_value)
                             for p in cand.parameters}
                     u0 = par.to_unit(base[par.name])
-                    for sgn in (+1, -1):
+                    if self.st.two_sided_probes:
+                        signs = (+1, -1)
+                    else:   # one probe; the linear signature also predicts the other side
+                        signs = (+1,) if u0 + self.st.probe <= 1.0 else (-1,)
+                    for sgn in signs:
                         u1 = u0 + sgn * self.st.probe
                         if not 0.0 <= u1 <= 1.0:
                             continue
@@ -244,14 +252,17 @@ class Selector:
                 chi1 = float(r1 @ r1)
                 alpha = -float(r0 @ s) / ss if ss > 0 else 0.0
                 # the signature predicts the best step alpha*(u1-u0), kept within bounds
-                amax = (1.0 - u0) / (u1 - u0) if u1 > u0 else u0 / (u0 - u1)
-                a = min(max(alpha, 0.0), amax)
+                d = u1 - u0
+                lo_a, hi_a = sorted(((0.0 - u0) / d, (1.0 - u0) / d))
+                if self.st.two_sided_probes:
+                    lo_a = 0.0
+                a = min(max(alpha, lo_a), hi_a)
                 pred = chi0 - float(np.sum((r0 + a * s) ** 2))
                 corr = -float(r0 @ s) / math.sqrt(max(ss * chi0, 1e-300))
                 score = max(pred, chi0 - chi1)
-                starts = [dict(base, **{par.name: par.from_unit(u1)})]
-                if a > 0 and abs(a - 1.0) > 0.2:
-                    starts.append(dict(base, **{par.name: par.from_unit(u0 + a * (u1 - u0))}))
+                starts = [dict(base, **{par.name: par.from_unit(u1 if a >= 0 else u0 - d)})]
+                if abs(a - 1.0) > 0.2 and abs(a + 1.0) > 0.2:
+                    starts.append(dict(base, **{par.name: par.from_unit(u0 + a * d)}))
                 row = {"candidate": name, "score": score, "start": starts[0], "starts": starts,
                        "method": "probe", "correlation": corr, "probe_chi2_drop": chi0 - chi1}
                 if name not in best or score > best[name]["score"]:

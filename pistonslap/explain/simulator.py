@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = ["SimSettings", "Simulator", "SimJob"]
 
-KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
+KEEP_CHANNELS = ("accel", "tacho", "pressure_1", "crank_angle")
 _CACHE_VERSION = 1
 
 
@@ -34,7 +34,7 @@ class SimSettings:
     ``block`` is a block YAML path or bundled name (the flexible block is
     needed for an ``accel`` channel); ``None`` uses the simulate default.
     """
-    cycles: int = 2
+    cycles: int = 1
     warmup_cycles: int = 1
     fs: float = 25600.0
     block: str | None = None
@@ -72,10 +72,11 @@ def _block_id(spec) -> str | None:
     """A stable identity for the cache key (a path/name, or a built block's cache file)."""
     if spec is None or isinstance(spec, str):
         return spec
+    damping = getattr(getattr(spec, "config", None), "damping", None)   # not in the FE cache key
     for attr in ("cache_path", "name"):
         v = getattr(spec, attr, None)
         if v is not None:
-            return f"{type(spec).__name__}:{Path(str(v)).name}"
+            return f"{type(spec).__name__}:{Path(str(v)).name}:{damping}"
     return type(spec).__name__
 
 
@@ -112,7 +113,8 @@ def _run_job(engine_map: dict, speed: float, load: float, cycles: int, seed: int
     from ..engine_model import Engine
     from ..engine_model.simulate import simulate
     eng = Engine.from_dict(engine_map)
-    kw = dict(cycles=int(cycles), warmup_cycles=int(st.warmup_cycles), fs=float(st.fs), seed=int(seed))
+    kw = dict(cycles=int(cycles), warmup_cycles=int(st.warmup_cycles), fs=float(st.fs), seed=int(seed),
+              outputs="minimal")
     blk = _block(st.block, eng)
     if blk is not None:
         kw["block"] = blk
@@ -122,6 +124,10 @@ def _run_job(engine_map: dict, speed: float, load: float, cycles: int, seed: int
     rec = simulate(eng, float(speed), float(load), **kw)
     out = {"_elapsed_s": time.perf_counter() - t0, "_speed_rpm": rec.speed_rpm,
            "_load_Nm": rec.load_Nm, "_engine": rec.engine}
+    if "accel" not in rec.channels:
+        from ..config import PistonslapError
+        raise PistonslapError("the simulation has no 'accel' channel: explain needs a flexible "
+                              "block (give a block YAML or name)")
     for n in KEEP_CHANNELS:
         if n in rec.channels:
             ch = rec.channels[n]

@@ -1,0 +1,643 @@
+"""The main job: ``pistonslap run``.
+
+Simulate the training study, make the virtual rig's test recordings and a
+separate calibration set, extract envelope features, train the three-stage
+diagnosis on simulation only, diagnose the rig recordings and write a report
+folder. Every stage's output lives in the work folder, keyed by its inputs,
+so a killed run resumes where it stopped and a second run simulates nothing::
+
+    DIR/run.json            marker + the settings of the last run
+    DIR/blocks/             block YAML written when no bundled block exists
+    DIR/train_cases/        CaseStore of the training study (pistonslap.cases)
+    DIR/rig_cases/          CaseStore of the rig's test recordings
+    DIR/calibration_cases/  CaseStore of the calibration recordings
+    DIR/features/<case>-<settings>.npz   envelope features per recording
+    DIR/train/<key>/        selection + hidden-size tables + the model
+    DIR/model/              the trained model (``pistonslap diagnose --model DIR/model``)
+    DIR/report/             index.html, PNG figures, results.json
+
+What reaches training: the simulated study's features and labels, and the
+*amplitude variation* measured on the calibration recordings (rig runs at
+normal clearance with their own seeds, never the test recordings). Nothing
+from the test recordings reaches training, feature selection or scaling;
+their ``/truth`` is read only by :mod:`pistonslap.report.scoring`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, PistonslapError, check_range
+
+#: channels kept from every simulation (the rest is not needed downstream)
+KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
+#: bump when the meaning of a cached stage output changes
+PIPELINE_SCHEMA = 1
+MARKER = "run.json"
+
+
+class RunError(PistonslapError):
+    """The main job cannot go on (the message says why and what to do)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Settings of one ``pistonslap run``.
+
+    The defaults are the full job (the bundled ``paper`` study and ``default``
+    rig). ``RunConfig.quick()`` is the reduced design of ``--quick``.
+    ``speeds_rpm``/``loads_Nm`` restrict the study, rig and calibration
+    grids to a subset (None = all); ``fault_states``/``rig_states`` restrict
+    them to named fault states (None = all).
+    """
+    study: str = "paper"
+    rig: str = "default"
+    #: block YAML name/path for training and rig (the rig applies its own
+    #: ``block_overrides``); "default" = bundled ``default`` block, or the
+    #: built-in BlockConfig defaults when none is bundled
+    block: str = "default"
+    cycles: int = 2                 #: engine cycles recorded per case (after warm-up)
+    warmup_cycles: int = 1
+    speeds_rpm: tuple | None = None
+    loads_Nm: tuple | None = None
+    fault_states: tuple | None = None
+    rig_states: tuple | None = None
+    #: calibration set: rig runs at normal clearance at these points ...
+    calibration_points: tuple = ((1500.0, 80.0), (2000.0, 80.0), (3000.0, 80.0))
+    calibration_repeats: int = 3    #: ... this many times each (own seeds)
+    band_hz: tuple = (400.0, 3200.0)
+    n_harmonics: int = 40
+    k_amplitude: int = 10           #: amplitude features chosen by the GA (seed: 10)
+    n_phase: int = 4                #: phase features for the PNN (seed: 4)
+    ga_generations: int = 30
+    ga_population: int = 24
+    cv: int = 5
+    hidden_sizes: tuple = (5, 10, 20, 30)
+    severity_hidden_sizes: tuple = (5, 10, 20)
+    spreads: tuple = (0.05, 0.1, 0.2, 0.4)
+    seed: int = 0
+    label: str = "full"
+
+    def __post_init__(self):
+        check_range("cycles", self.cycles, 2, 100)
+        check_range("warmup_cycles", self.warmup_cycles, 0, 10)
+        check_range("calibration_repeats", self.calibration_repeats, 2, 100)
+        check_range("cv", self.cv, 2, 20)
+        check_range("k_amplitude", self.k_amplitude, 1, self.n_harmonics - 1)
+        check_range("n_phase", self.n_phase, 1, 10)
+
+    @classmethod
+    def quick(cls, **kw) -> "RunConfig":
+        """``--quick``: one load (80 N m), all speeds, cylinders and fault levels."""
+        base = dict(loads_Nm=(80.0,), calibration_points=((2000.0, 80.0),), calibration_repeats=3,
+                    ga_generations=15, ga_population=16, cv=3, hidden_sizes=(5, 10, 20),
+                    severity_hidden_sizes=(5, 10), label="quick")
+        base.update(kw)
+        return cls(**base)
+
+
+# ------------------------------------------------------------------ helpers --
+
+def _key(obj) -> str:
+    from .cases.study import canonical_json
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:16]
+
+
+def _say(msg: str) -> None:
+    print(f"pistonslap run: {msg}", file=sys.stderr, flush=True)
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path, obj) -> Path:
+    """JSON (numpy-safe), written atomically."""
+    path = Path(path)
+    _atomic_bytes(path, json.dumps(_plain(obj), indent=1, allow_nan=True).encode())
+    return path
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return [_plain(x) for x in v.tolist()]
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def _filter_states(states, grid_points, names):
+    """Fault states restricted to the grid points (and names); empty ones dropped."""
+    from .cases.study import FaultState  # noqa: F401  (type of the items)
+    pts = set(grid_points)
+    out = []
+    for fs in states:
+        if names is not None and fs.name not in names:
+            continue
+        if fs.operating_points is None:
+            out.append(fs)
+            continue
+        ops = tuple(op for op in fs.operating_points if (float(op[0]), float(op[1])) in pts)
+        if ops:
+            out.append(dataclasses.replace(fs, operating_points=ops))
+    return tuple(out)
+
+
+def _grid(grid, speeds, loads):
+    from .cases.study import OperatingGrid
+    s = tuple(x for x in grid.speeds_rpm if speeds is None or float(x) in {float(v) for v in speeds})
+    q = tuple(x for x in grid.loads_Nm if loads is None or float(x) in {float(v) for v in loads})
+    if not s or not q:
+        raise ConfigError("speeds_rpm/loads_Nm", [speeds, loads],
+                          f"a subset of {list(grid.speeds_rpm)} rpm x {list(grid.loads_Nm)} N m")
+    return OperatingGrid(s, q)
+
+
+def _simulation(sim, cfg: RunConfig):
+    return dataclasses.replace(sim, cycles=cfg.cycles, warmup_cycles=cfg.warmup_cycles,
+                               outputs="minimal", channels=KEEP_CHANNELS)
+
+
+def resolve_block(ref: str, work: Path) -> str:
+    """A block YAML path for ``ref``: a path, a bundled name, or (for "default"
+    when nothing is bundled) the built-in :class:`BlockConfig` defaults written
+    to ``work/blocks/default.yaml``."""
+    from .fe_block.config import DATA_DIR, BlockConfig, block_config_mapping
+    p = Path(ref)
+    if p.suffix and p.is_file():
+        return str(p.resolve())
+    if (DATA_DIR / f"{ref}.yaml").is_file():
+        return str(DATA_DIR / f"{ref}.yaml")
+    if ref == "default":
+        import yaml
+        out = work / "blocks" / "default.yaml"
+        text = ("# written by pistonslap run: the built-in BlockConfig defaults (no bundled block)\n"
+                + yaml.safe_dump(block_config_mapping(BlockConfig(name="default")), sort_keys=False))
+        if not out.is_file() or out.read_text() != text:
+            _atomic_bytes(out, text.encode())
+        return str(out)
+    raise ConfigError("block", ref, "a block YAML path, a bundled block name, or 'default'")
+
+
+# ------------------------------------------------------------------ designs --
+
+def training_cases(cfg: RunConfig, block_path: str):
+    """The training study's cases (restricted as ``cfg`` says)."""
+    from .cases.study import expand_study, load_study
+    st = load_study(cfg.study)
+    grid = _grid(st.operating_points, cfg.speeds_rpm, cfg.loads_Nm)
+    states = _filter_states(st.fault_states, grid.points(), cfg.fault_states)
+    if not states:
+        raise ConfigError("fault_states", cfg.fault_states, "names of the study's fault states")
+    st = dataclasses.replace(st, operating_points=grid, fault_states=states, block=block_path,
+                             simulation=_simulation(st.simulation, cfg))
+    return st, expand_study(st)
+
+
+def _rig(cfg: RunConfig, block_path: str):
+    from .cases.rig import load_rig
+    rig = load_rig(cfg.rig)
+    return dataclasses.replace(rig, block=block_path, simulation=_simulation(rig.simulation, cfg))
+
+
+def rig_cases(cfg: RunConfig, block_path: str):
+    """The rig's test cases (blind labels; truth only inside the files)."""
+    from .cases.rig import expand_rig
+    rig = _rig(cfg, block_path)
+    grid = _grid(rig.operating_points, cfg.speeds_rpm, cfg.loads_Nm)
+    design = _filter_states(rig.design, grid.points(), cfg.rig_states)
+    design = tuple(d if d.operating_points is not None
+                   else dataclasses.replace(d, operating_points=tuple(grid.points())) for d in design)
+    if not design:
+        raise ConfigError("rig_states", cfg.rig_states, "names of the rig design's test cases")
+    return expand_rig(dataclasses.replace(rig, design=design, operating_points=grid))
+
+
+def calibration_cases(cfg: RunConfig, block_path: str):
+    """Normal-clearance rig runs for measuring run-to-run variation.
+
+    Same rig (physics, block, measurement chain) as the test recordings, but a
+    fault state of its own name, so every run draws its own seed: none of
+    these is a test recording.
+    """
+    from .cases.rig import expand_rig
+    from .cases.study import FaultState, OperatingGrid
+    rig = _rig(cfg, block_path)
+    pts = tuple((float(s), float(q)) for s, q in cfg.calibration_points)
+    grid = OperatingGrid(tuple(sorted({s for s, _ in pts})), tuple(sorted({q for _, q in pts})))
+    state = FaultState(name="calibration_normal", operating_points=pts,
+                       seeds=tuple(range(cfg.calibration_repeats)))
+    return expand_rig(dataclasses.replace(rig, name=rig.name + "_calibration", design=(state,),
+                                          operating_points=grid))
+
+
+# ------------------------------------------------------------ simulation ----
+
+def simulate_cases(cases, store_dir: Path, label: str, *, workers=None, scheduler=None,
+                   backend="local", progress=True):
+    """Run (or resume) ``cases`` into a CaseStore; refuse to go on if any failed."""
+    from .cases.runner import run_cases
+    from .cases.store import CaseStore
+    store = CaseStore(store_dir)
+    s = run_cases(cases, store, backend=backend, workers=workers, scheduler=scheduler,
+                  retry_failed=True, progress=progress, label=label)
+    if s.failed:
+        first = next(iter(s.failures.items()))
+        raise RunError(f"{label}: {s.failed} of {s.total} cases failed (first {first[0]}: {first[1]}); "
+                       f"see {store_dir}/index.jsonl; run again to retry them")
+    return store, s
+
+
+# --------------------------------------------------------------- features ---
+
+def signal_settings(cfg: RunConfig) -> dict:
+    return {"band_hz": [float(cfg.band_hz[0]), float(cfg.band_hz[1])], "n_harmonics": int(cfg.n_harmonics)}
+
+
+def case_features(path: Path, case_id: str, settings: dict, cache: Path) -> dict:
+    """Envelope features of one recording, cached as ``cache/<case>-<settings>.npz``.
+
+    Reads the recording with :meth:`Recording.read` (never ``/truth``).
+    Returns a dict of arrays: amplitude, phase_deg, mean, crank_deg, and
+    speed_rpm / load_Nm (nominal, from the file) / tacho_rpm.
+    """
+    out = cache / f"{case_id}-{_key(settings)}.npz"
+    if out.is_file():
+        try:
+            with np.load(out, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError):
+            pass  # torn or foreign file: recompute
+    from .recording import Recording
+    from .signal import envelope_features
+    rec = Recording.read(path)
+    f = envelope_features(rec, **settings)
+    d = {"amplitude": f.amplitude, "phase_deg": f.phase_deg, "mean": f.mean, "crank_deg": f.crank_deg,
+         "speed_rpm": np.float64(rec.speed_rpm), "load_Nm": np.float64(rec.load_Nm),
+         "tacho_rpm": np.float64(f.speed_rpm)}
+    import io
+    buf = io.BytesIO()
+    np.savez(buf, **d)
+    _atomic_bytes(out, buf.getvalue())
+    return d
+
+
+def store_features(store, cases, settings, cache: Path, label: str) -> list[dict]:
+    """Features of every case (in ``cases`` order) with the case id and its index params."""
+    entries = store.entries()
+    rows = []
+    t0 = time.perf_counter()
+    for i, c in enumerate(cases):
+        f = case_features(store.path_of(c.case_id), c.case_id, settings, cache)
+        rows.append({"case_id": c.case_id, "file": str(store.path_of(c.case_id)),
+                     "params": entries[c.case_id]["params"], **f})
+    _say(f"{label}: features of {len(rows)} recordings ({time.perf_counter() - t0:.1f} s)")
+    return rows
+
+
+# ----------------------------------------------------------------- training --
+
+def base_feature_set(rows):
+    """One FeatureSet row per simulated training case; labels from the study index."""
+    from .classifiers import FeatureSet
+    ratio, cyl = [], []
+    for r in rows:
+        p = r["params"]
+        f = np.asarray(p["clearance_factors"], dtype=float)
+        slap = list(p.get("slap_cylinders") or [])
+        ratio.append(float(f.max()) if slap else 1.0)
+        cyl.append(int(slap[0]) if slap else 0)
+    return FeatureSet(np.vstack([r["amplitude"] for r in rows]), np.vstack([r["phase_deg"] for r in rows]),
+                      [float(r["speed_rpm"]) for r in rows], [float(r["load_Nm"]) for r in rows],
+                      ratio, cyl, np.arange(len(rows)))
+
+
+def choose_phase_harmonics(phase_selection, n: int, n_cylinders: int = 4) -> tuple[int, ...]:
+    """The ``n`` best-clustered harmonics, making sure at least one is odd.
+
+    An even harmonic alone cannot tell cylinders 180 deg apart in the cycle
+    (seed section 3.4: harmonic 2 separates 1/4 from 3/2 only); an odd one can.
+    """
+    rank = [int(h) for h in phase_selection.ranking]
+    chosen = rank[:n]
+    if not any(h % 2 for h in chosen):
+        odd = [h for h in rank if h % 2]
+        if odd:
+            chosen = chosen[:-1] + [odd[0]]
+    return tuple(chosen)
+
+
+class _Fixed:
+    """Stand-in for a SelectionTable when only one candidate is given (no CV run)."""
+
+    def __init__(self, param, value):
+        self.param, self.best = param, value
+
+    def rows(self):
+        return []
+
+
+def _select(est, X, y, values, *, param="hidden_layer_sizes", **kw):
+    from .classifiers import select_hidden_size
+    values = list(values)
+    if len(values) == 1:
+        return _Fixed(param, values[0])
+    return select_hidden_size(est, X, y, values, param=param, **kw)
+
+
+def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
+    """Feature selection, hidden sizes, fit; returns (pipeline, info dict)."""
+    from .classifiers import (PNN, DetectionMLP, DiagnosisPipeline, SeverityMLP, build_seed_design,
+                              fitness, select_hidden_size)
+    from .signal import feature_variation_std, select_amplitude_features, select_phase_features
+    timings = {}
+    t = time.perf_counter()
+    base = base_feature_set(train_rows)
+    # run-to-run variation measured on the calibration recordings (normal clearance)
+    ca = np.vstack([r["amplitude"] for r in calib_rows])
+    groups = np.array([f"{float(r['speed_rpm']):g}/{float(r['load_Nm']):g}" for r in calib_rows])
+    amp_cv = feature_variation_std(ca, groups)
+    # vary_features perturbs the complex harmonic by rel_std (rms): amplitude
+    # relative std ~ rel_std / sqrt(2), so sqrt(2) x the measured one
+    rel_std = np.sqrt(2.0) * amp_cv
+    n_slap = int(np.sum(base.y_slap == 1)) * n_variations
+    n_norm = int(np.sum(base.y_slap == 0)) * n_variations
+    design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=cfg.seed)
+    slap = design.y_slap == 1
+    _say(f"training set: {int(slap.sum())} slap + {int((~slap).sum())} normal varied rows "
+         f"({len(base)} simulated cases x {n_variations}); variation from {len(calib_rows)} "
+         f"calibration recordings, median amplitude CV {np.median(amp_cv):.3f}")
+    timings["design_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    _say(f"GA amplitude selection (k={cfg.k_amplitude}, inside {cfg.cv} CV folds) ...")
+    amp_sel = select_amplitude_features(design.amplitudes, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv,
+                                        seed=cfg.seed, generations=cfg.ga_generations,
+                                        population=cfg.ga_population)
+    amp_h = tuple(int(i) + 1 for i in amp_sel.selected)
+    bslap = base.y_slap == 1
+    ph_sel = select_phase_features(base.phases_deg[bslap], labels=base.cylinder[bslap], max_harmonic=10)
+    ph_h = choose_phase_harmonics(ph_sel, cfg.n_phase)
+    _say(f"amplitude harmonics {list(amp_h)}; phase harmonics {list(ph_h)}")
+    timings["selection_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    ai, pi = np.array(amp_h) - 1, np.array(ph_h) - 1
+    _say("hidden-layer sizes / PNN spread by cross-validated Eq. (6) ...")
+    det_tab = _select(DetectionMLP(), design.amplitudes[:, ai], design.y_slap, cfg.hidden_sizes,
+                      cv=cfg.cv, seed=cfg.seed, groups=design.case_id)
+    ncyl = np.unique(design.cylinder[slap]).size
+    pnn_tab = None
+    if ncyl > 1:
+        pnn_tab = _select(PNN(), design.phases_deg[slap][:, pi], design.cylinder[slap], cfg.spreads,
+                          cv=cfg.cv, seed=cfg.seed, groups=design.case_id[slap], param="spread")
+    sev_template = SeverityMLP(by_cylinder=True)
+    # every fold must train every (speed, cylinder) model on both levels: with
+    # variations kept together that needs >= 2 base cases per (speed, cylinder,
+    # level); with fewer (one-load designs) the folds split variations instead
+    keys = np.column_stack([np.round(design.speed_rpm[slap]), design.cylinder[slap],
+                            np.round(design.y_severity[slap], 6)])
+    per = [np.unique(design.case_id[slap][(keys == k).all(axis=1)]).size for k in np.unique(keys, axis=0)]
+    sev_groups, sev_cv = design.case_id[slap], min(cfg.cv, min(per))
+    sev_note = "variations of a case kept in one fold"
+    if sev_cv < 2:
+        sev_groups, sev_cv = None, cfg.cv
+        sev_note = ("only one base case per speed, cylinder and level: folds split the variations of a "
+                    "case (the CV score is optimistic)")
+    sev_tab = _select(sev_template, design.amplitudes[slap][:, ai], design.y_severity[slap],
+                      cfg.severity_hidden_sizes, cv=sev_cv, seed=cfg.seed, groups=sev_groups,
+                      speed_rpm=design.speed_rpm[slap], load_Nm=design.load_Nm[slap],
+                      cylinder=design.cylinder[slap])
+    timings["hidden_size_s"] = time.perf_counter() - t
+    _say(f"chosen: MLP1 {det_tab.best} hidden, PNN spread "
+         f"{pnn_tab.best if pnn_tab else PNN().spread}, MLP2 {sev_tab.best} hidden")
+
+    t = time.perf_counter()
+    pipe = DiagnosisPipeline(
+        detector=DetectionMLP(hidden_layer_sizes=det_tab.best),
+        locator=PNN(spread=pnn_tab.best) if pnn_tab else PNN(),
+        rater=sev_template.set_params(hidden_layer_sizes=sev_tab.best),
+        amplitude_harmonics=amp_h, phase_harmonics=ph_h, signal_settings=signal_settings(cfg),
+    ).fit(**design.fit_kwargs())
+    timings["fit_s"] = time.perf_counter() - t
+    st = pipe.stages(design.amplitudes, design.phases_deg, design.speed_rpm, design.load_Nm)
+    train_fit = {
+        "detection_fitness": fitness(st["p_slap"], design.y_slap),
+        "localization_accuracy": float(np.mean(st["cylinder"][slap] == design.cylinder[slap])),
+        "severity_fitness": fitness(st["severity"][slap], design.y_severity[slap]),
+    }
+    info = {
+        "n_base_cases": len(base), "n_variations": n_variations,
+        "n_rows": {"slap": int(slap.sum()), "normal": int((~slap).sum())},
+        "variation": {"n_calibration": len(calib_rows), "amplitude_cv": amp_cv,
+                      "rel_std_complex": rel_std},
+        "amplitude_selection": amp_sel.to_dict(), "phase_selection": ph_sel.to_dict(),
+        "amplitude_harmonics": list(amp_h), "phase_harmonics": list(ph_h),
+        "hidden_size": {"detector": det_tab.rows(), "detector_best": det_tab.best,
+                        "pnn_spread": pnn_tab.rows() if pnn_tab else [],
+                        "pnn_spread_best": pnn_tab.best if pnn_tab else PNN().spread,
+                        "severity": sev_tab.rows(), "severity_best": sev_tab.best,
+                        "severity_cv_note": sev_note},
+        "training_fit": train_fit, "timings_s": timings,
+    }
+    pipe.save(out_dir / "model")
+    write_json(out_dir / "train.json", info)
+    return pipe, info
+
+
+# ---------------------------------------------------------------- diagnosis --
+
+def diagnose_rows(pipe, rows) -> list[dict]:
+    """Diagnose test recordings from their features (no ``/truth`` involved).
+
+    Each result: the ``pistonslap diagnose`` fields plus the ungated stage
+    outputs (``stage_cylinder``, ``stage_severity``, ``stage_clearance_ratio``)
+    for the report's case-by-case figures.
+    """
+    out = []
+    for r in rows:
+        a, p = r["amplitude"][None, :], r["phase_deg"][None, :]
+        s, q = float(r["speed_rpm"]), float(r["load_Nm"])
+        d = pipe.diagnose(a, p, s, q)[0]
+        st = pipe.stages(a, p, s, q)
+        out.append({"recording": r["file"], "case_id": r["case_id"], "speed_rpm": s, "load_Nm": q, **d,
+                    "stage_cylinder": int(st["cylinder"][0]), "stage_severity": float(st["severity"][0]),
+                    "stage_clearance_ratio": float(st["clearance_ratio"][0])})
+    return out
+
+
+# ----------------------------------------------------------------- the job --
+
+def _clear(work: Path) -> None:
+    """``--fresh``: remove this job's own outputs (only in a folder it made)."""
+    if not work.exists():
+        return
+    if not (work / MARKER).is_file():
+        raise RunError(f"--fresh: {work} has no {MARKER}, so it is not a pistonslap run folder; "
+                       "allowed: a folder an earlier `pistonslap run` wrote (or a new one)")
+    for name in ("train_cases", "rig_cases", "calibration_cases", "features", "train", "model",
+                 "report", "blocks"):
+        p = work / name
+        if p.is_dir():
+            shutil.rmtree(p)
+
+
+def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=None,
+                 progress=True, fresh=False) -> dict:
+    """Run the whole job in ``work``; returns the results dict (also in report/results.json)."""
+    work = Path(work)
+    if work.exists() and not work.is_dir():
+        raise RunError(f"--work {work}: exists and is not a folder")
+    if fresh:
+        _clear(work)
+    work.mkdir(parents=True, exist_ok=True)
+    write_json(work / MARKER, {"schema": PIPELINE_SCHEMA, "config": dataclasses.asdict(cfg),
+                               "started": time.time()})
+    backend = backend or ("dask" if scheduler else "local")
+    T0 = time.perf_counter()
+    timings = {}
+    n_stages = 6
+
+    def stage(i, msg):
+        _say(f"[{i}/{n_stages}] {msg}")
+
+    block = resolve_block(cfg.block, work)
+    study, tcases = training_cases(cfg, block)
+    rcases = rig_cases(cfg, block)
+    ccases = calibration_cases(cfg, block)
+    kw = dict(workers=workers, scheduler=scheduler, backend=backend, progress=progress)
+
+    stage(1, f"training study '{study.name}' ({cfg.label} design): {len(tcases)} simulated cases, "
+             f"{cfg.cycles} cycles each, block {Path(block).name}")
+    t = time.perf_counter()
+    tstore, tsum = simulate_cases(tcases, work / "train_cases", f"train {study.name}", **kw)
+    timings["simulate_training_s"] = time.perf_counter() - t
+    stage(2, f"virtual rig: {len(rcases)} test recordings + {len(ccases)} calibration recordings "
+             "(normal clearance, own seeds)")
+    t = time.perf_counter()
+    rstore, rsum = simulate_cases(rcases, work / "rig_cases", "rig test", **kw)
+    cstore, csum = simulate_cases(ccases, work / "calibration_cases", "rig calibration", **kw)
+    timings["simulate_rig_s"] = time.perf_counter() - t
+    n_new = tsum.done + rsum.done + csum.done
+
+    stage(3, "envelope features (band-pass, squared envelope, two-cycle harmonics)")
+    t = time.perf_counter()
+    settings = signal_settings(cfg)
+    fdir = work / "features"
+    trows = store_features(tstore, tcases, settings, fdir, "training")
+    crows = store_features(cstore, ccases, settings, fdir, "calibration")
+    rrows = store_features(rstore, rcases, settings, fdir, "rig")
+    timings["features_s"] = time.perf_counter() - t
+
+    stage(4, "training MLP1 (detection), PNN (localization), MLP2 (severity) on simulation only")
+    t = time.perf_counter()
+    tkey = _key({"schema": PIPELINE_SCHEMA, "train": [r["case_id"] for r in trows],
+                 "calib": [r["case_id"] for r in crows], "settings": settings,
+                 "cfg": {k: v for k, v in dataclasses.asdict(cfg).items()
+                         if k not in ("label", "rig_states")},
+                 "n_variations": study.n_variations})
+    tdir = work / "train" / tkey
+    from .classifiers import DiagnosisPipeline, ModelError
+    pipe = info = None
+    if (tdir / "train.json").is_file():
+        try:
+            pipe = DiagnosisPipeline.load(tdir / "model")
+            info = json.loads((tdir / "train.json").read_text())
+            _say(f"training: reusing {tdir}")
+        except (ModelError, ValueError, OSError):
+            pipe = None
+    if pipe is None:
+        pipe, info = train(cfg, trows, crows, tdir, study.n_variations)
+    # the model a user points `pistonslap diagnose` at
+    pipe.save(work / "model")
+    timings["train_s"] = time.perf_counter() - t
+
+    stage(5, f"diagnosing {len(rrows)} rig recordings (no /truth read)")
+    t = time.perf_counter()
+    diag = diagnose_rows(pipe, rrows)
+    timings["diagnose_s"] = time.perf_counter() - t
+
+    stage(6, "scoring against the rig's /truth and writing the report")
+    t = time.perf_counter()
+    from .report import write_report
+    ctx = {"config": dataclasses.asdict(cfg), "work": str(work), "block": block, "study": study.name,
+           "train_rows": trows, "rig_rows": rrows, "calib_rows": crows, "diagnosis": diag,
+           "training": info, "pipeline": pipe,
+           "simulation": {"training": dataclasses.asdict(tsum), "rig": dataclasses.asdict(rsum),
+                          "calibration": dataclasses.asdict(csum), "new_cases": n_new},
+           "timings_s": timings}
+    results = write_report(ctx, work / "report")
+    timings["report_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - T0
+    results["timings_s"] = timings
+    write_json(work / "report" / "results.json", results)
+    _say(f"done in {timings['total_s']:.0f} s ({n_new} new simulations): "
+         f"{work / 'report' / 'index.html'}")
+    for name, tg in results["targets"].items():
+        _say(f"  target {name}: {'MET' if tg['met'] else 'MISSED'} - {tg['detail']}")
+    return results
+
+
+# --------------------------------------------------------------------- CLI --
+
+def _run(args) -> int:
+    from .cases.cli import _terminate_as_interrupt
+    _terminate_as_interrupt()
+    over = {}
+    if args.cycles is not None:
+        over["cycles"] = args.cycles
+    if args.block is not None:
+        over["block"] = args.block
+    cfg = RunConfig.quick(**over) if args.quick else RunConfig(**over)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", args.workers, ">= 1")
+    backend = "dask" if args.scheduler else ("local-cluster" if args.local_cluster else "local")
+    run_pipeline(cfg, args.work, workers=args.workers, scheduler=args.scheduler, backend=backend,
+                 progress=not args.no_progress, fresh=args.fresh)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="the main job: simulate, train on simulation, diagnose the rig, write a report",
+        description="Run the bundled paper study (cached in --work), make the virtual rig's test "
+                    "and calibration recordings, extract features, train the three stages on "
+                    "simulation only, diagnose the rig recordings and write DIR/report/ "
+                    "(index.html, PNG figures, results.json). Killed runs resume.")
+    p.add_argument("--work", default="pistonslap-out", metavar="DIR",
+                   help="work folder (default: ./pistonslap-out)")
+    p.add_argument("--quick", action="store_true",
+                   help="smaller design (one load, 80 N m) for a fast look")
+    p.add_argument("--fresh", action="store_true", help="discard this work folder's cached stages first")
+    p.add_argument("--workers", type=int, help="simulation processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run simulations on a Dask cluster")
+    p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
+    p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 2)")
+    p.add_argument("--block", help="block YAML path or bundled name (default: 'default')")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)
