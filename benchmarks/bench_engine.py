@@ -63,7 +63,7 @@ def main(argv=None):
     base = statistics.median(x[0] for x in results[variants[5][0]])
     print(f"pistonslap engine model, {RPM:g} rpm {LOAD:g} N m, one engine cycle = {T_CYCLE:.3f} s, "
           f"default step {h * 1e6:.3f} us; medians of {args.repeats} (machine shared: noisy)")
-    print(f"{'variant':50s} {'wall s/cycle':>12s} {'cpu s/cycle':>11s} {'x real time':>11s} "
+    print(f"{'variant':50s} {'wall s/cycle':>12s} {'cpu s/cycle':>11s} {'wall/real':>9s} {'cpu/real':>8s} "
           f"{'vs baseline':>11s} {'Newton it/step':>14s} {'Jacobians':>9s}")
     for name, _, _ in variants:
         rs = results[name]
@@ -71,12 +71,13 @@ def main(argv=None):
         cpu = statistics.median(x[1] for x in rs)
         its = statistics.median(x[2] for x in rs)
         jac = statistics.median(x[3] for x in rs)
-        print(f"{name:50s} {wall:12.3f} {cpu:11.3f} {wall / T_CYCLE:11.1f} {base / wall:10.2f}x "
-              f"{its:14.2f} {jac:9.0f}")
-    target = statistics.median(x[0] for x in results[variants[0][0]])
-    print(f"target: whole rigid-block engine <= 0.5 s per cycle on one core -> "
-          f"{'met' if target <= 0.5 else 'NOT met'} ({target:.3f} s wall, "
-          f"{statistics.median(x[1] for x in results[variants[0][0]]):.3f} s CPU)")
+        print(f"{name:50s} {wall:12.3f} {cpu:11.3f} {wall / T_CYCLE:9.1f} {cpu / T_CYCLE:8.1f} "
+              f"{base / wall:10.2f}x {its:14.2f} {jac:9.0f}")
+    wall = statistics.median(x[0] for x in results[variants[0][0]])
+    cpu = statistics.median(x[1] for x in results[variants[0][0]])
+    print(f"target: whole rigid-block engine <= 0.5 s per cycle on one core: {wall:.3f} s wall, {cpu:.3f} s CPU "
+          f"(CPU = one core's own time; wall includes waiting on a shared machine) -> "
+          f"{'met' if cpu <= 0.5 else 'NOT met'} on CPU time, {'met' if wall <= 0.5 else 'NOT met'} on wall time")
 
 
 if __name__ == "__main__":

@@ -319,7 +319,7 @@ def run_trial(i, args, out: Path):
     t_rec = time.perf_counter() - t0
     recs = [Recording.read(p) for p in paths]          # blinded: /truth is not read
     st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),
-                                  selector=SelectorSettings(max_terms=2),
+                                  selector=SelectorSettings(max_terms=args.max_terms),
                                   workers=args.workers, cache_dir=str(out / "sim_cache"))
     t1 = time.perf_counter()
     rep = pipeline.explain(default_engine(), recs, work / "explain", st,
@@ -376,7 +376,8 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/out/explain")
     ap.add_argument("--ops", type=int, choices=(1, 2, 3, 9), default=3, help="operating points per trial")
     ap.add_argument("--cycles", type=int, default=1, help="engine cycles per explain simulation")
-    ap.add_argument("--rec-cycles", type=int, default=6, help="engine cycles per truth recording")
+    ap.add_argument("--rec-cycles", type=int, default=4, help="engine cycles per truth recording")
+    ap.add_argument("--max-terms", type=int, default=2, help="most physics terms explain may add")
     ap.add_argument("--block", default="default", help="block YAML/name (flexible block)")
     ap.add_argument("--step-s", type=float, default=None, help="solver step (s) for truth and model")
     ap.add_argument("--workers", type=int, default=2)

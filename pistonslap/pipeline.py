@@ -258,12 +258,41 @@ def calibration_cases(cfg: RunConfig, block_path: str):
 
 # ------------------------------------------------------------ simulation ----
 
+def prebuild_blocks(cases, label: str) -> None:
+    """Build (or load) each distinct flexible block once, here, before the workers start.
+
+    The reduced matrices land in the block cache on disk, so the workers
+    load them instead of all building the same block at once.
+    """
+    from .cases.runner import build_block
+    from .cases.study import canonical_json
+    from .engine_model import Engine
+    seen = set()
+    for c in cases:
+        blk = c.content.get("block")
+        if not blk:
+            continue
+        eng = Engine.from_dict(c.content["engine"])
+        key = canonical_json([blk["config"], eng.bore, eng.cylinder_spacing, eng.n_cylinders])
+        if key in seen:
+            continue
+        seen.add(key)
+        t = time.perf_counter()
+        b = build_block(blk, eng)
+        b.reduced()
+        src = getattr(b, "last_load", {}).get("source", "memory")
+        _say(f"{label}: block '{blk['name']}' ready ({len(b.reduced().mode_hz)} modes, {src}, "
+             f"{time.perf_counter() - t:.0f} s)")
+
+
 def simulate_cases(cases, store_dir: Path, label: str, *, workers=None, scheduler=None,
                    backend="local", progress=True):
     """Run (or resume) ``cases`` into a CaseStore; refuse to go on if any failed."""
     from .cases.runner import run_cases
     from .cases.store import CaseStore
     store = CaseStore(store_dir)
+    entries = store.entries()
+    prebuild_blocks([c for c in cases if not store.is_done(c.case_id, entries)], label)
     s = run_cases(cases, store, backend=backend, workers=workers, scheduler=scheduler,
                   retry_failed=True, progress=progress, label=label)
     if s.failed:
@@ -508,8 +537,14 @@ def _clear(work: Path) -> None:
 
 
 def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=None,
-                 progress=True, fresh=False) -> dict:
-    """Run the whole job in ``work``; returns the results dict (also in report/results.json)."""
+                 progress=True, fresh=False, simulator=None) -> dict:
+    """Run the whole job in ``work``; returns the results dict (also in report/results.json).
+
+    ``simulator(cases, store_dir, label, **kw) -> (CaseStore, RunSummary)``
+    replaces :func:`simulate_cases` (default) - e.g. to feed recordings made
+    some other way into the same stores; the rest of the job is unchanged.
+    """
+    simulator = simulator or simulate_cases
     work = Path(work)
     if work.exists() and not work.is_dir():
         raise RunError(f"--work {work}: exists and is not a folder")
@@ -535,13 +570,13 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     stage(1, f"training study '{study.name}' ({cfg.label} design): {len(tcases)} simulated cases, "
              f"{cfg.cycles} cycles each, block {Path(block).name}")
     t = time.perf_counter()
-    tstore, tsum = simulate_cases(tcases, work / "train_cases", f"train {study.name}", **kw)
+    tstore, tsum = simulator(tcases, work / "train_cases", f"train {study.name}", **kw)
     timings["simulate_training_s"] = time.perf_counter() - t
     stage(2, f"virtual rig: {len(rcases)} test recordings + {len(ccases)} calibration recordings "
              "(normal clearance, own seeds)")
     t = time.perf_counter()
-    rstore, rsum = simulate_cases(rcases, work / "rig_cases", "rig test", **kw)
-    cstore, csum = simulate_cases(ccases, work / "calibration_cases", "rig calibration", **kw)
+    rstore, rsum = simulator(rcases, work / "rig_cases", "rig test", **kw)
+    cstore, csum = simulator(ccases, work / "calibration_cases", "rig calibration", **kw)
     timings["simulate_rig_s"] = time.perf_counter() - t
     n_new = tsum.done + rsum.done + csum.done
 

@@ -74,3 +74,20 @@ def test_store_path_must_be_a_folder(tmp_path):
     f.write_text("x")
     with pytest.raises(StoreError):
         CaseStore(f)
+
+
+def test_progress_shows_rate_and_eta():
+    import io
+    from pistonslap.cases.progress import Progress
+
+    class TTY(io.StringIO):
+        def isatty(self):
+            return True
+    s = TTY()
+    p = Progress(4, "t", stream=s)
+    p.update()
+    p.update(ok=False)
+    line = p.line()
+    assert "2/4" in line and "1 failed" in line and "cases/h" in line and "ETA" in line
+    assert "\r" in s.getvalue()
+    p.close()

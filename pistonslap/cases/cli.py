@@ -67,6 +67,16 @@ def register(subparsers) -> None:
     r.set_defaults(func=_rig)
 
 
+def _out(line: str) -> None:
+    """print to stdout; a closed pipe (``| head``) ends the output quietly."""
+    try:
+        print(line)
+    except BrokenPipeError:
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(0)
+
+
 def _backend_args(p) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on an existing Dask cluster")
@@ -120,7 +130,7 @@ def _expand(args) -> int:
     if args.ids:
         for c in cases:
             s = c.summary()
-            print(f"{c.case_id}  {s['fault_state']:<24} {s['speed_rpm']:>6g} rpm {s['load_Nm']:>5g} N m  "
+            _out(f"{c.case_id}  {s['fault_state']:<24} {s['speed_rpm']:>6g} rpm {s['load_Nm']:>5g} N m  "
                   f"seed {s['seed']}")
     return 0
 
@@ -133,11 +143,11 @@ def _list(args) -> int:
     rows = store.query(parse_where(args.where), args.status)
     for e in rows:
         if args.json:
-            print(json.dumps(e, sort_keys=True))
+            _out(json.dumps(e, sort_keys=True))
             continue
         p = e["params"]
         extra = e.get("reason", "")[:80] if e["status"] == "failed" else e.get("file", "")
-        print(f"{e['case_id']}  {e['status']:<6} {p.get('fault_state', '-'):<24} "
+        _out(f"{e['case_id']}  {e['status']:<6} {p.get('fault_state', '-'):<24} "
               f"{p.get('speed_rpm', 0):>6g} rpm {p.get('load_Nm', 0):>5g} N m  {extra}")
     print(f"{len(rows)} cases", file=sys.stderr)
     return 0

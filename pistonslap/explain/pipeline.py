@@ -202,6 +202,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                                "base_simulations": t_base,
                                "simulation_wait": sim.seconds,
                                "simulation_cpu": sim.sim_seconds,
+                               "sensitivities": selector.screen_seconds,
                                "fits": selector.fit_seconds,
                                "simulations_run": sim.n_run, "cache_hits": sim.n_hit}}
         say(f"[5/5] residual (fit ops) {res['before']:.3g} -> {res['after']:.3g}; held out "

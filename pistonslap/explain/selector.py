@@ -46,10 +46,10 @@ class SelectorSettings:
     fd_step: float = 0.03        #: Jacobian step in unit coordinates (model physics)
     fd_step_filter: float = 0.005  #: the same for post-simulation filters (cheap, sharp)
     max_nfev_model: int = 4      #: least-squares evaluations when simulations are involved
-    max_nfev_filter: int = 40
+    max_nfev_filter: int = 25
     bic_margin: float = 10.0     #: extra BIC drop needed to add a term (correlated features)
-    min_explained: float = 0.3   #: share of the located excess chi2 a new term must remove
-    filter_grid: int = 14        #: frequencies in a filter candidate's screening grid
+    min_explained: float = 0.6   #: share of the located excess chi2 a new term must remove
+    filter_grid: int = 12        #: frequencies in a filter candidate's screening grid
 
 
 @dataclass
@@ -82,6 +82,7 @@ class Selector:
         #: (n_ops, n_bands, n_windows) cells of the located mismatch (for min_explained)
         self.sig_mask = sig_mask
         self.fit_seconds = 0.0
+        self.screen_seconds = 0.0
 
     # -- helpers ------------------------------------------------------------
     def _params(self, names):
@@ -210,6 +211,14 @@ class Selector:
 
     def screen(self, current: FitResult, exclude: set) -> list[dict]:
         """Score each candidate not in the model; best first."""
+        import time
+        t0 = time.perf_counter()
+        try:
+            return self._screen(current, exclude)
+        finally:
+            self.screen_seconds += time.perf_counter() - t0
+
+    def _screen(self, current: FitResult, exclude: set) -> list[dict]:
         r0 = self.p.residual(current.comparisons)
         chi0 = float(r0 @ r0)
         rows = []

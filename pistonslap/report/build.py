@@ -165,10 +165,11 @@ def write_report(ctx: dict, out) -> dict:
               out, "select_pnn.png", made)
 
     results = {
-        "config": ctx["config"], "study": ctx["study"], "block": ctx["block"],
+        "config": ctx["config"], "study": ctx["study"], "block": ctx["block"], "work": ctx["work"],
         "n_cases": {"training": len(ctx["train_rows"]), "rig": len(rig), "calibration": len(ctx["calib_rows"])},
         "training": {k: tr[k] for k in ("n_base_cases", "n_variations", "n_rows", "amplitude_harmonics",
-                                        "phase_harmonics", "hidden_size", "training_fit", "timings_s")},
+                                        "phase_harmonics", "hidden_size", "training_fit", "timings_s",
+                                        "amplitude_selection", "phase_selection")},
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
@@ -243,7 +244,8 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 <h2>Stage 3: severity (MLP2 per speed and cylinder, linear output)</h2>{sev_tab}{by}
 {fig('fig24_mlp2_outputs.png', 'Fig. 24(a) counterpart: MLP2 output case by case')}
 <h2>Training</h2>
-<p>Hidden sizes chosen by cross-validated Eq. (6) (variations of a case kept in one fold): MLP1
+<p>Hidden sizes chosen by cross-validated Eq. (6) (MLP1, PNN: variations of a case kept in one fold;
+MLP2: {_esc(tr['hidden_size'].get('severity_cv_note', ''))}; a single candidate means no CV was run): MLP1
 {_esc(tr['hidden_size']['detector_best'])}, MLP2 {_esc(tr['hidden_size']['severity_best'])}, PNN spread
 {_esc(tr['hidden_size']['pnn_spread_best'])}. Fit on the training rows: detection Eq. (6)
 {_fmt(tfit['detection_fitness'])}, localization accuracy {_fmt(tfit['localization_accuracy'])},
@@ -259,6 +261,6 @@ severity Eq. (6) {_fmt(tfit['severity_fitness'])}.</p>
 <h2>All rig cases</h2>{cases_tab}
 <h2>Timings</h2>{timing}
 <p>Machine-readable results: <a href="results.json">results.json</a>. The trained model is in
-<code>../model</code> (<code>pistonslap diagnose --model {_esc(R['config'].get('label') and '../model')} FILE.h5</code>).</p>
+<code>{_esc(R['work'])}/model</code>: <code>pistonslap diagnose --model {_esc(R['work'])}/model FILE.h5</code>.</p>
 </body></html>
 """

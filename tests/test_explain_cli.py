@@ -1,0 +1,32 @@
+"""The explain command's argument and input errors: one line, exit code 2, no files written."""
+from __future__ import annotations
+
+from pistonslap.cli import main
+
+
+def test_missing_recording_is_a_one_line_error(tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["explain", "--engine", "toyota_3sfe", str(tmp_path / "nope.h5"), "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope.h5" in err[0] and "no such file" in err[0]
+    assert not (out / "report.json").exists()
+
+
+def test_bad_cycles_names_the_option(tmp_path, capsys):
+    rc = main(["explain", "--engine", "toyota_3sfe", "x.h5", "--out", str(tmp_path), "--cycles", "0"])
+    assert rc == 2
+    assert "--cycles" in capsys.readouterr().err
+
+
+def test_unknown_candidate_is_rejected(tmp_path, capsys):
+    from pistonslap.recording import Channel, Recording
+    import numpy as np
+    p = tmp_path / "r.h5"
+    Recording(2000.0, 80.0, "toyota_3sfe", "measurement",
+              {"accel": Channel(np.zeros(100), 25600.0, "m/s^2", "acceleration"),
+               "tacho": Channel(np.zeros(100), 25600.0, "V", "tacho")}).write(p)
+    rc = main(["explain", "--engine", "toyota_3sfe", str(p), "--out", str(tmp_path / "o"),
+               "--library", "pin_offset,warp_drive"])
+    assert rc == 2
+    assert "warp_drive" in capsys.readouterr().err

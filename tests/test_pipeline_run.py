@@ -1,0 +1,207 @@
+"""The main job's code path from recordings to report, fast (default suite).
+
+Simulating with the flexible block costs tens of seconds per case on this
+machine, so the default suite feeds the job *synthetic* recordings
+(:mod:`pistonslap.signal.synthetic`: slap bursts at each cylinder's firing
+slot, combustion bursts, noise) through its ``simulator`` hook into the same
+case stores; everything after the simulation - features, calibration,
+training, diagnosis, scoring, report, resume, truth-blindness - is the real
+code. The same checks on real Exudyn simulations are in
+``tests/test_pipeline_sim.py`` (marked slow).
+"""
+import json
+import re
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from pistonslap.cases.runner import RunSummary
+from pistonslap.cases.store import CaseStore
+from pistonslap.classifiers.synthetic import firing_slot
+from pistonslap.cli import main
+from pistonslap.pipeline import RunConfig, RunError, choose_phase_harmonics, run_pipeline
+from pistonslap.report.scoring import score
+from pistonslap.signal.synthetic import synthetic_recording
+
+FIGS = ("fig07_raw_envelope.png", "fig08_envelopes_vs_load.png", "fig10_phase_polar.png",
+        "fig12_impulse_phase_demo.png", "fig20_sim_vs_rig.png", "fig23_mlp1_outputs.png",
+        "fig24_mlp2_outputs.png", "confusion_detection.png", "confusion_localization.png")
+
+
+class SyntheticSimulator:
+    """Stand-in for the Exudyn sweep: one synthetic recording per case (counts calls)."""
+
+    def __init__(self):
+        self.made = 0
+
+    def __call__(self, cases, store_dir, label, **kw):
+        store = CaseStore(store_dir)
+        s = RunSummary(total=len(cases))
+        entries = store.entries()
+        for c in cases:
+            if store.is_done(c.case_id, entries):
+                s.skipped_done += 1
+                continue
+            ct = c.content
+            f = ct["engine"]["clearance"]["factors"]
+            bursts = [(40.0 + 180.0 * k, 3.0) for k in range(4)
+                      if k not in [firing_slot(m) for m in ct["misfire"]]]
+            for cyl, x in enumerate(f, 1):
+                if x > 1:  # slap grows with clearance and load, weaker from far cylinders
+                    bursts.append((15.0 + 180.0 * firing_slot(cyl),
+                                   4.0 * (x - 1) * ct["load_Nm"] / 80.0 / (1.0 + 0.3 * (cyl - 1))))
+            rec = synthetic_recording(ct["speed_rpm"], duration_s=0.35, bursts=bursts, noise_std=0.5,
+                                      pressure=True, amplitude_jitter=0.05, seed=ct["seed"] % 100003,
+                                      load_Nm=ct["load_Nm"], start_deg=400.0)
+            rec.source = "measurement" if ct.get("chain") else "simulation"
+            rec.truth = {"engine": ct["engine"], "misfire": list(ct["misfire"]),
+                         "case": {"labels": c.labels}}
+            store.record_done(c, rec, 0.0)
+            s.done += 1
+            self.made += 1
+        return store, s
+
+
+def tiny():
+    return RunConfig(speeds_rpm=(2000.0,), loads_Nm=(80.0, 110.0),
+                     fault_states=("healthy", "slap_c1_x3", "slap_c1_x6", "slap_c3_x3", "slap_c3_x6",
+                                   "misfire_c2"),
+                     rig_states=("healthy", "slap_c1_x3", "slap_c3_x6", "slap_c1_x8", "misfire_c2"),
+                     calibration_points=((2000.0, 80.0),), calibration_repeats=3,
+                     ga_generations=4, ga_population=6, cv=2, hidden_sizes=(5, 10),
+                     severity_hidden_sizes=(5,), spreads=(0.1, 0.3), label="test")
+
+
+@pytest.fixture(scope="module")
+def job(tmp_path_factory):
+    work = tmp_path_factory.mktemp("pipe") / "work"
+    sim = SyntheticSimulator()
+    res = run_pipeline(tiny(), work, progress=False, simulator=sim)
+    return work, res, sim
+
+
+def test_results_and_report(job):
+    work, res, sim = job
+    rj = json.loads((work / "report" / "results.json").read_text())
+    for k in ("detection", "localization", "severity", "targets", "cases", "seed", "timings_s",
+              "figures", "training", "variation", "notes", "simulation"):
+        assert k in rj, k
+    assert set(rj["targets"]) == {"detection", "localization", "severity_trained", "severity_untrained"}
+    for t in rj["targets"].values():
+        assert isinstance(t["met"], bool) and t["detail"]
+    # 5 fault states x 2 loads + 1 misfire; calibration is not a test recording
+    assert rj["n_cases"] == {"training": 11, "rig": 7, "calibration": 3}
+    assert sim.made == 21
+    det = rj["detection"]
+    assert (det["n_slap"], det["n_normal"], det["n_misfire"]) == (4, 3, 1)     # only the scoring read /truth
+    assert det["true_positive"] + det["false_negative"] == 4
+    assert det["confusion"][0][0] + det["confusion"][0][1] == 3
+    assert all(0.0 <= c["p_slap"] <= 1.0 for c in rj["cases"])
+    assert rj["training"]["n_rows"] == {"slap": 32, "normal": 12}
+    assert len(rj["training"]["amplitude_harmonics"]) == 10
+    assert len(rj["training"]["phase_harmonics"]) == 4
+    assert rj["variation"]["n_calibration"] == 3
+    # a clear synthetic signal: the three stages should get these right
+    assert det["false_negative"] == 0 and det["false_positive"] == 0
+    assert rj["localization"]["correct"] == rj["localization"]["n"] == 4
+    # the page opens with relative links to PNGs that exist
+    html = (work / "report" / "index.html").read_text()
+    srcs = re.findall(r'<img src="([^"]+)"', html)
+    assert set(FIGS) <= set(srcs)
+    for s in srcs:
+        assert not s.startswith("/") and (work / "report" / s).is_file()
+        assert (work / "report" / s).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "0.004598" in html and "0.03937" in html and "0.04761" in html
+    assert html.count("<b>MET</b>") + html.count("<b>MISSED</b>") == 4
+
+
+def test_resume_does_no_new_work(job):
+    work, res, sim = job
+    made = sim.made
+    idx = {n: (work / n / "index.jsonl").read_bytes() for n in ("train_cases", "rig_cases", "calibration_cases")}
+    feats = sorted(p.stat().st_mtime_ns for p in (work / "features").glob("*.npz"))
+    res2 = run_pipeline(tiny(), work, progress=False, simulator=sim)
+    assert sim.made == made and res2["simulation"]["new_cases"] == 0
+    for n, b in idx.items():
+        assert (work / n / "index.jsonl").read_bytes() == b
+    assert sorted(p.stat().st_mtime_ns for p in (work / "features").glob("*.npz")) == feats
+    assert res2["targets"] == res["targets"]
+    assert [c["p_slap"] for c in res2["cases"]] == [c["p_slap"] for c in res["cases"]]
+
+
+def test_diagnosis_never_reads_truth(job, tmp_path, capsys):
+    work, res, _ = job
+    files = sorted((work / "rig_cases" / "cases").glob("*.h5"))
+    blind = []
+    for f in files:
+        g = tmp_path / f.name
+        shutil.copy(f, g)
+        with h5py.File(g, "a") as h:
+            del h["truth"]
+        blind.append(str(g))
+    assert main(["diagnose", "--model", str(work / "model"), *map(str, files)]) == 0
+    a = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert main(["diagnose", "--model", str(work / "model"), *blind]) == 0
+    b = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert len(a) == len(b) == len(files) == 7
+    for x, y in zip(a, b):
+        x.pop("recording"), y.pop("recording")
+        assert x == y
+    by_id = {c["case_id"]: c for c in res["cases"]}
+    for f, x in zip(files, a):   # the job's diagnosis = the CLI's on the saved model
+        assert x["p_slap"] == pytest.approx(by_id[f.stem]["p_slap"], rel=1e-9, abs=1e-12)
+        assert x["slap"] == by_id[f.stem]["slap"]
+
+
+def test_fresh_refuses_a_foreign_folder(tmp_path):
+    (tmp_path / "keep.txt").write_text("not a run folder")
+    with pytest.raises(RunError, match="not a pistonslap run folder"):
+        run_pipeline(RunConfig(), tmp_path, fresh=True)
+    assert (tmp_path / "keep.txt").is_file()
+
+
+def test_run_cli_reports_bad_options(capsys):
+    assert main(["run", "--workers", "0"]) == 2
+    assert "--workers" in capsys.readouterr().err
+
+
+def _diag(p, slap, cyl, sev):
+    return {"p_slap": p, "slap": p >= 0.5, "cylinder": cyl if p >= 0.5 else None,
+            "severity": sev if p >= 0.5 else None, "clearance_ratio": 6 * sev if p >= 0.5 else None,
+            "stage_cylinder": cyl, "stage_severity": sev, "stage_clearance_ratio": 6 * sev,
+            "case_id": "x", "speed_rpm": 2000.0, "load_Nm": 80.0}
+
+
+def _truth(ratio, cyl, misfire=()):
+    f = [1.0] * 4
+    if cyl:
+        f[cyl - 1] = ratio
+    return {"clearance_factors": f, "misfire": list(misfire), "fault_state": "t", "slap": bool(cyl),
+            "cylinder": cyl, "clearance_ratio": ratio if cyl else 1.0}
+
+
+def test_scoring_targets_can_fail():
+    truths = [_truth(3, 1), _truth(6, 2), _truth(3, 3), _truth(6, 4), _truth(8, 1), _truth(1, None, [2])]
+    good = [_diag(0.99, 1, 1, 0.5), _diag(0.98, 1, 2, 1.0), _diag(0.97, 1, 3, 0.5),
+            _diag(0.99, 1, 4, 1.0), _diag(0.99, 1, 1, 8 / 6), _diag(0.01, 0, 2, 0.2)]
+    s = score(good, truths)
+    assert all(t["met"] for t in s["targets"].values())
+    bad = list(good)
+    bad[5] = _diag(0.7, 1, 2, 0.2)        # false alarm on the misfire case
+    bad[1] = _diag(0.98, 1, 3, 1.0)       # wrong cylinder
+    bad[4] = _diag(0.99, 1, 1, 1.0)       # 8x rated as 6x
+    s = score(bad, truths)
+    assert not s["targets"]["detection"]["met"] and s["detection"]["false_alarm_misfire"] == 1
+    assert not s["targets"]["localization"]["met"] and s["localization"]["correct"] == 4
+    assert not s["targets"]["severity_untrained"]["met"]
+    assert s["targets"]["severity_trained"]["met"]
+    assert s["localization"]["confusion"][1][2] == 1
+
+
+def test_choose_phase_harmonics_keeps_an_odd_one():
+    class Sel:
+        ranking = np.array([2, 6, 10, 3, 5])
+    assert choose_phase_harmonics(Sel, 3) == (2, 6, 3)
+    assert choose_phase_harmonics(Sel, 4) == (2, 6, 10, 3)
