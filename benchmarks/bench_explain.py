@@ -45,7 +45,7 @@ LIB_EFFECTS = {
     "pin_friction": lambda r: {"friction_coefficient": float(r.uniform(0.08, 0.25))},
     "clearance": lambda r: {"clearance_scale": float(r.choice([r.uniform(0.5, 0.7), r.uniform(1.6, 3.0)]))},
     "ignition_timing": lambda r: {"ignition_offset_deg": float(r.choice([-1, 1]) * r.uniform(3.0, 8.0))},
-    "combustion_variability": lambda r: {"cov_peak_pressure": float(r.uniform(0.06, 0.15))},
+    "combustion_variability": lambda r: {"cov_peak_pressure": float(r.uniform(0.08, 0.2))},
     "film_stiffness": lambda r: {"film_stiffness": float(2e5 * r.choice([1 / r.uniform(3, 8), r.uniform(3, 8)]))},
     "film_damping": lambda r: {"film_damping": float(1e3 * r.choice([1 / r.uniform(3, 8), r.uniform(3, 8)]))},
     "contact_stiffness": lambda r: {"contact_stiffness": float(1e11 * r.choice([1 / r.uniform(5, 30), r.uniform(2, 8)]))},
@@ -181,9 +181,8 @@ def make_recordings(i, seed, ops, workdir: Path, args):
     """Simulate the truth model at ``ops``; returns (paths, truth dict)."""
     from pistonslap.engine_model import default_engine
     from pistonslap.engine_model.simulate import simulate
-    from pistonslap.explain.features import FeatureSpec, align
+    from pistonslap.explain.features import FeatureSpec
     from pistonslap.explain.library import library_by_name
-    from pistonslap.explain.simulator import _block
     from pistonslap.recording import Channel
     kind, name, values, rng = trial_plan(i, seed)
     eng = default_engine()
@@ -255,7 +254,6 @@ def _truth_block(spec, factor, engine):
     key = (spec, round(factor, 4))
     if key not in _TRUTH_BLOCKS:
         from pistonslap.config import replace_path
-        from pistonslap.engine_model.kinematics import skirt_heights_at_tdc
         from pistonslap.explain.simulator import _block
         base = _block(spec, engine)
         cfg = replace_path(base.config, "damping.zeta", base.config.damping.zeta * factor)
@@ -319,7 +317,8 @@ def run_trial(i, args, out: Path):
     t_rec = time.perf_counter() - t0
     recs = [Recording.read(p) for p in paths]          # blinded: /truth is not read
     st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),
-                                  selector=SelectorSettings(max_terms=args.max_terms),
+                                  selector=SelectorSettings(max_terms=args.max_terms,
+                                                            shortlist=args.shortlist),
                                   workers=args.workers, cache_dir=str(out / "sim_cache"))
     t1 = time.perf_counter()
     rep = pipeline.explain(default_engine(), recs, work / "explain", st,
@@ -362,6 +361,7 @@ def summarize(rows: list[dict]) -> str:
                  f"{np.median(red) if red else float('nan'):.0%} (of mean z^2), "
                  f"{np.median(rex) if rex else float('nan'):.0%} (of the excess over 1)   target >= 50%")
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
+    lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
     te = [r["seconds_explain"] for r in rows]
     lines.append(f"explain time per trial: median {np.median(te):.0f} s (machine shared, loaded)")
@@ -378,6 +378,7 @@ def main(argv=None):
     ap.add_argument("--cycles", type=int, default=1, help="engine cycles per explain simulation")
     ap.add_argument("--rec-cycles", type=int, default=4, help="engine cycles per truth recording")
     ap.add_argument("--max-terms", type=int, default=2, help="most physics terms explain may add")
+    ap.add_argument("--shortlist", type=int, default=2, help="candidates fitted per forward step")
     ap.add_argument("--block", default="default", help="block YAML/name (flexible block)")
     ap.add_argument("--step-s", type=float, default=None, help="solver step (s) for truth and model")
     ap.add_argument("--workers", type=int, default=2)

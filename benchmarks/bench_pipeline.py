@@ -54,22 +54,22 @@ def main(argv=None) -> int:
     bpath = resolve_block(a.block, work)
     eng = load_engine("toyota_3sfe")
     kw = dict(cycles=cfg.cycles, warmup_cycles=cfg.warmup_cycles, outputs="minimal")
+    sim_s = (cfg.cycles + cfg.warmup_cycles) * 120.0 / 2000.0
     rigid, rr, _ = _t(lambda: simulate(eng, 2000.0, 80.0, **kw), a.repeats)
+    print(f"rigid bore, 2000 rpm, {cfg.warmup_cycles}+{cfg.cycles} cycles: median {rigid:.2f} s "
+          f"(runs {', '.join(f'{x:.2f}' for x in rr)})", flush=True)
     t = time.perf_counter()
     blk = build_block(block_content(bpath), eng)
     blk.reduced()
     t_block = time.perf_counter() - t
-    flex, fr, rec = _t(lambda: simulate(eng, 2000.0, 80.0, block=blk, **kw), a.repeats)
-    feat, _, _ = _t(lambda: envelope_features(rec, band_hz=cfg.band_hz, n_harmonics=cfg.n_harmonics),
-                    a.repeats)
-    sim_s = (cfg.cycles + cfg.warmup_cycles) * 120.0 / 2000.0
     print(f"block {Path(bpath).name}: {len(blk.reduced().mode_hz)} modes, ready in {t_block:.1f} s "
-          f"({blk.last_load.get('source', '?')})")
-    print(f"rigid bore, 2000 rpm, {cfg.warmup_cycles}+{cfg.cycles} cycles: median {rigid:.2f} s "
-          f"(runs {', '.join(f'{x:.2f}' for x in rr)})")
+          f"({blk.last_load.get('source', '?')})", flush=True)
+    flex, fr, rec = _t(lambda: simulate(eng, 2000.0, 80.0, block=blk, **kw), a.repeats)
     print(f"flexible block, same case:            median {flex:.2f} s "
           f"(runs {', '.join(f'{x:.2f}' for x in fr)}), ratio {flex / rigid:.1f}x rigid, "
-          f"{flex / sim_s:.0f} s per simulated s")
+          f"{flex / sim_s:.0f} s per simulated s", flush=True)
+    feat, _, _ = _t(lambda: envelope_features(rec, band_hz=cfg.band_hz, n_harmonics=cfg.n_harmonics),
+                    a.repeats)
     print(f"features per recording:               median {feat:.3f} s")
     for label, c in (("full", RunConfig(cycles=cfg.cycles)), ("quick", RunConfig.quick(cycles=cfg.cycles))):
         cases = (training_cases(c, bpath)[1] + rig_cases(c, bpath) + calibration_cases(c, bpath))

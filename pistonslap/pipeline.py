@@ -32,7 +32,7 @@ import shutil
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +66,10 @@ class RunConfig:
     #: ``block_overrides``); "default" = bundled ``default`` block, or the
     #: built-in BlockConfig defaults when none is bundled
     block: str = "default"
-    cycles: int = 2                 #: engine cycles recorded per case (after warm-up)
+    #: engine cycles recorded per case (after warm-up). 3 is the least that works on
+    #: simulations: a record starts on a tacho pulse, whose edge is not seen, and
+    #: the features need 5 pulses (two cycles)
+    cycles: int = 3
     warmup_cycles: int = 1
     speeds_rpm: tuple | None = None
     loads_Nm: tuple | None = None
@@ -89,7 +92,7 @@ class RunConfig:
     label: str = "full"
 
     def __post_init__(self):
-        check_range("cycles", self.cycles, 2, 100)
+        check_range("cycles", self.cycles, 3, 100)
         check_range("warmup_cycles", self.warmup_cycles, 0, 10)
         check_range("calibration_repeats", self.calibration_repeats, 2, 100)
         check_range("cv", self.cv, 2, 20)
@@ -153,7 +156,6 @@ def _plain(v):
 
 def _filter_states(states, grid_points, names):
     """Fault states restricted to the grid points (and names); empty ones dropped."""
-    from .cases.study import FaultState  # noqa: F401  (type of the items)
     pts = set(grid_points)
     out = []
     for fs in states:
@@ -402,7 +404,7 @@ def _select(est, X, y, values, *, param="hidden_layer_sizes", **kw):
 def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
     """Feature selection, hidden sizes, fit; returns (pipeline, info dict)."""
     from .classifiers import (PNN, DetectionMLP, DiagnosisPipeline, SeverityMLP, build_seed_design,
-                              fitness, select_hidden_size)
+                              fitness)
     from .signal import feature_variation_std, select_amplitude_features, select_phase_features
     timings = {}
     t = time.perf_counter()
@@ -620,6 +622,18 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     stage(6, "scoring against the rig's /truth and writing the report")
     t = time.perf_counter()
     from .report import write_report
+    rkey = _key({"schema": PIPELINE_SCHEMA, "train": tkey, "rig": [r["case_id"] for r in rrows],
+                 "diagnosis": [[d["p_slap"], d["stage_cylinder"], d["stage_severity"]] for d in diag]})
+    results = _reusable_report(work / "report", rkey)
+    if results is not None:
+        # same inputs: the report on disk (with the timings of the run that made it) stands
+        _say(f"report: inputs unchanged, keeping {work / 'report'}")
+        timings["report_s"] = time.perf_counter() - t
+        timings["total_s"] = time.perf_counter() - T0
+        results["simulation"]["new_cases"] = n_new
+        results["timings_s_this_run"] = timings
+        _summary(work, results, timings, n_new)
+        return results
     ctx = {"config": dataclasses.asdict(cfg), "work": str(work), "block": block, "study": study.name,
            "train_rows": trows, "rig_rows": rrows, "calib_rows": crows, "diagnosis": diag,
            "training": info, "pipeline": pipe,
@@ -630,12 +644,30 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     timings["report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - T0
     results["timings_s"] = timings
+    results["report_key"] = rkey
     write_json(work / "report" / "results.json", results)
+    _summary(work, results, timings, n_new)
+    return results
+
+
+def _summary(work, results, timings, n_new):
     _say(f"done in {timings['total_s']:.0f} s ({n_new} new simulations): "
          f"{work / 'report' / 'index.html'}")
     for name, tg in results["targets"].items():
         _say(f"  target {name}: {'MET' if tg['met'] else 'MISSED'} - {tg['detail']}")
-    return results
+
+
+def _reusable_report(folder: Path, rkey: str):
+    """The results of a report made from the same inputs, if complete; else None."""
+    try:
+        res = json.loads((folder / "results.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if res.get("report_key") != rkey or not (folder / "index.html").is_file():
+        return None
+    if not all((folder / f).is_file() for f in res.get("figures", [])):
+        return None
+    return res
 
 
 # --------------------------------------------------------------------- CLI --
@@ -672,7 +704,7 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, help="simulation processes (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run simulations on a Dask cluster")
     p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
-    p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 2)")
+    p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 3, at least 3)")
     p.add_argument("--block", help="block YAML path or bundled name (default: 'default')")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)

@@ -90,3 +90,17 @@ def test_chain_validation():
     assert "chain.tacho_threshold_V" in str(e.value)
     with pytest.raises(ConfigError):
         from_mapping(MeasurementChain, {"accel_noise_rms": -1}, "chain")
+
+
+def test_rig_block_differs_from_the_training_block_in_wall_thickness(tmp_path):
+    from dataclasses import replace
+    from pistonslap.cases.study import expand_study
+    blk = tmp_path / "train_block.yaml"
+    blk.write_text("name: train_block\n")
+    rig = replace(load_rig("default"), block=str(blk))
+    rc = expand_rig(rig)[0].content["block"]
+    tc = expand_study(replace(rig.study(), block=str(blk)))[0].content["block"]
+    g_rig, g_train = rc["config"]["geometry"], tc["config"]["geometry"]
+    assert g_rig["liner_thickness"] == 0.0062 != g_train["liner_thickness"]
+    assert g_rig["side_wall_thickness"] != g_train["side_wall_thickness"]
+    assert expand_rig(rig, block=False)[0].content["block"] is None

@@ -186,3 +186,43 @@ def test_rig_case_is_a_blind_measurement(tmp_path):
     assert truth["measurement_chain"]["accel_gain_error"] == rig.chain.accel_gain_error
     index = (store.root / "index.jsonl").read_text()
     assert "clearance" not in index and "slap" not in index         # fault only in /truth
+
+
+def _spawn_workers_of(pid):
+    out = []
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            stat = (p / "stat").read_text()
+            cmd = (p / "cmdline").read_bytes()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        if ppid == pid and b"spawn_main" in cmd:
+            out.append(int(p.name))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the worker process")
+def test_a_worker_that_dies_is_replaced_and_its_case_rerun(tmp_path):
+    import threading
+    study = load_study(_study(tmp_path, OK_STATES[:1]))
+    killed = []
+
+    def killer():
+        t0 = time.time()
+        while time.time() - t0 < 60 and not killed:
+            for w in _spawn_workers_of(os.getpid()):
+                time.sleep(1.0)               # let it start the case
+                os.kill(w, signal.SIGKILL)    # a real crash of the worker process
+                killed.append(w)
+                break
+            time.sleep(0.1)
+    th = threading.Thread(target=killer)
+    th.start()
+    s = run_cases(expand_study(study), CaseStore(tmp_path / "st"), workers=1, progress=False)
+    th.join()
+    assert killed, "no worker process seen"
+    assert (s.done, s.failed) == (1, 0), s.failures
+    assert s.worker_crashes == 1              # it was the crash path that ran it again

@@ -7,7 +7,6 @@ one operating point and a few candidates for the default-suite budget.
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest

@@ -1,8 +1,6 @@
 """Unit tests of explain's pure signal/statistics parts on cheap synthetic signals."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -99,8 +97,9 @@ def test_gain_is_a_nuisance_and_extra_impact_is_located():
 def test_scatter_feature_sees_cycle_to_cycle_variation():
     spec = FeatureSpec()
     model = align(synth(seed=1, n_cycles=3), spec)
-    steady = compare_all([align(synth(seed=4, n_cycles=10), spec)], [model])
-    jitter = compare_all([align(synth(seed=5, n_cycles=10, cycle_jitter=0.5), spec)], [model])
+    st = CompareSettings(scatter_floor=0.15)
+    steady = compare_all([align(synth(seed=4, n_cycles=10), spec)], [model], st)
+    jitter = compare_all([align(synth(seed=5, n_cycles=10, cycle_jitter=0.5), spec)], [model], st)
     assert np.max(np.abs(steady[0].scatter_z)) < 3
     assert np.max(jitter[0].scatter_z) > 4
 

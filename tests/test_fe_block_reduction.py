@@ -7,9 +7,9 @@ pytest.importorskip("exudyn")
 
 from pistonslap.fe_block.config import BlockConfig, BlockMesh  # noqa: E402
 from pistonslap.fe_block.fe import build_full_model  # noqa: E402
-from pistonslap.fe_block.frf import (accelerance, full_accelerance, full_modes, mac,  # noqa: E402
+from pistonslap.fe_block.frf import (accelerance, full_modes, mac,  # noqa: E402
                                      pair_modes, patch_force_vector)
-from pistonslap.fe_block.reduction import craig_bampton, rayleigh_coefficients  # noqa: E402
+from pistonslap.fe_block.reduction import craig_bampton  # noqa: E402
 
 BORE, SPACING, HEIGHTS = 0.086, 0.096, (0.2, 0.16)
 #: a one-cylinder slice, coarse but second order: small enough for the default suite
@@ -30,7 +30,8 @@ def _expand(full, rm, q):
 
 def test_modes_reach_cutoff_and_match_full(models):
     full, rm = models
-    assert 8000.0 < rm.mode_hz[-1] <= 12000.0 and len(rm.mode_hz) >= 5
+    fixed = rm.mode_hz[: len(rm.mode_hz) - full.n_boundary]  # then one correction vector per patch DOF
+    assert 8000.0 < fixed[-1] <= 12000.0 and len(fixed) >= 5
     f_red, q = rm.eigen()
     n_full = int(np.sum(f_red < 6400.0)) + 4
     f_full, phi_full = full_modes(full, n_full)
@@ -58,19 +59,37 @@ def test_patch_static_compliance_is_exact(models):
 
 
 def test_frf_patch_to_sensor_within_2dB(models):
+    """Force at a patch -> sensor acceleration, same modal damping, 400-6400 Hz.
+
+    Full reference: mode-acceleration method on the full model's own modes to
+    ~2.5x the band plus its exact static residual flexibility (a direct
+    complex solve per frequency costs ~5 s here; the benchmark does a few).
+    """
+    import scipy.sparse.linalg as spla
+
     full, rm = models
-    zeta, band = 0.02, (400.0, 6400.0)
-    freqs = np.linspace(400.0, 6400.0, 61)
-    fin = patch_force_vector(full, 1, "top_major")[:, None]
-    A_full = full_accelerance(full, zeta, band, fin, full.sensor_rows, freqs)[:, 0, 0]
-    a, b = rayleigh_coefficients(zeta, band)
-    A_red = accelerance(rm.M, rm.K, a * rm.M + b * rm.K, patch_force_vector(rm, 1, "top_major")[:, None],
+    zeta = 0.02
+    freqs = np.linspace(400.0, 6400.0, 301)
+    w = 2 * np.pi * freqs
+    fin = patch_force_vector(full, 1, "top_major")
+    s_row = full.sensor_rows.toarray()[0]
+    f_full, phi = full_modes(full, 70)
+    assert f_full[-1] > 2.2 * 6400.0
+    wk = 2 * np.pi * f_full
+    part = (s_row @ phi) * (phi.T @ fin)  # modal participation (70,)
+    static_full = s_row @ spla.spsolve(full.K.tocsc(), fin)
+    residual = static_full - np.sum(part / wk ** 2)
+    H = (part[None, :] / (wk[None, :] ** 2 - w[:, None] ** 2 + 2j * zeta * wk[None, :] * w[:, None])).sum(1)
+    A_full = -w ** 2 * (H + residual)
+    D = rm.damping_matrix("modal", zeta)
+    A_red = accelerance(rm.M, rm.K, D, patch_force_vector(rm, 1, "top_major")[:, None],
                         rm.sensor_rows, freqs)[:, 0, 0]
     db_full = 20 * np.log10(np.abs(A_full))
     db_red = 20 * np.log10(np.abs(A_red))
     near = db_full >= db_full.max() - 20.0
-    assert near.sum() > 10
-    assert np.max(np.abs(db_red - db_full)[near]) < 2.0
+    assert near.sum() > 50
+    err = np.abs(db_red - db_full)
+    assert np.max(err[near]) < 2.0
 
 
 def test_reciprocity_patch_sensor(models):

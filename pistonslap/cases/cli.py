@@ -17,6 +17,7 @@ def register(subparsers) -> None:
     _backend_args(p)
     p.add_argument("--retry-failed", action="store_true", help="run again cases that failed before")
     p.add_argument("--limit", type=int, help="run at most this many of the study's cases (first ones)")
+    p.add_argument("--block", help="block YAML path/name replacing the study's block (flexible block)")
     p.set_defaults(func=_sweep)
 
     c = subparsers.add_parser("cases", help="expand a study, or list/show the cases in a store")
@@ -61,7 +62,10 @@ def register(subparsers) -> None:
     r.add_argument("--out", default="rig_recordings", help="output store folder")
     r.add_argument("--cycles", type=int, help="override the rig's cycles per recording")
     r.add_argument("--limit", type=int, help="generate only the first N test cases")
-    r.add_argument("--rigid", action="store_true", help="rigid bore instead of the rig's flexible block")
+    r.add_argument("--block", help="block YAML path/name the rig's block is derived from (its "
+                   "block_overrides change the walls); replaces the rig file's block")
+    r.add_argument("--rigid", action="store_true", help="rigid bore instead of the rig's flexible block "
+                   "(no accelerometer channel)")
     r.add_argument("--list", action="store_true", help="print the design's counts and stop")
     _backend_args(r)
     r.set_defaults(func=_rig)
@@ -112,7 +116,10 @@ def _run(cases, store_dir, args, label) -> int:
 
 def _sweep(args) -> int:
     from .study import expand_study, load_study
+    from dataclasses import replace
     study = load_study(args.study)
+    if args.block:
+        study = replace(study, block=args.block)
     cases = expand_study(study)
     if args.limit is not None:
         cases = cases[:max(args.limit, 0)]
@@ -188,10 +195,12 @@ def _rig(args) -> int:
     rig = load_rig(args.config)
     if args.cycles is not None:
         rig = replace(rig, simulation=replace(rig.simulation, cycles=args.cycles))
+    if args.block:
+        rig = replace(rig, block=args.block)
     use_block = not args.rigid
-    if rig.block is None:
-        print("rig: no flexible block configured (block: null): the rig uses a rigid bore, so its "
-              "block-wall differences do not apply", file=sys.stderr)
+    if rig.block is None or args.rigid:
+        print("rig: no flexible block (block: null or --rigid; give --block NAME): rigid bore, so no "
+              "accelerometer channel and no block-wall differences", file=sys.stderr)
     cases = expand_rig(rig, block=use_block)
     if args.list:
         n = rig_summary(cases)

@@ -132,6 +132,8 @@ class RunSummary:
     failed: int = 0
     elapsed_s: float = 0.0
     failures: dict[str, str] = field(default_factory=dict)
+    #: cases whose worker process died under them (re-run alone; local back end)
+    worker_crashes: int = 0
 
     @property
     def cases_per_hour(self) -> float:
@@ -193,7 +195,7 @@ def run_cases(cases: list[Case], store: CaseStore, *, backend: str = "local",
 
     if todo:
         if backend == "local":
-            _run_local(todo, workers, on_result)
+            summary.worker_crashes = _run_local(todo, workers, on_result)
         else:
             _run_dask(todo, workers, scheduler if backend == "dask" else None, on_result)
     bar.close()
@@ -201,37 +203,41 @@ def run_cases(cases: list[Case], store: CaseStore, *, backend: str = "local",
     return summary
 
 
-def _run_local(todo: list[Case], workers: int, on_result: Callable) -> None:
+def _run_local(todo: list[Case], workers: int, on_result: Callable) -> int:
+    """Process pool; if a worker process dies (a crash, not an exception), every
+    unfinished case of that pool is run again alone in a fresh one-worker pool,
+    so the crash is charged to the case that caused it."""
+    crashed = _run_pool(todo, min(workers, len(todo)), on_result)
+    for c in crashed:
+        again = _run_pool([c], 1, on_result)
+        if again:
+            on_result(c.case_id, "failed", "the worker process died while running this case "
+                      "(a crash in the solver?)", 0.0)
+    return len(crashed)
+
+
+def _run_pool(cases: list[Case], workers: int, on_result: Callable) -> list[Case]:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
-    crashes: dict[str, int] = {}
-    pending = list(todo)
-    while pending:
-        # spawn: workers start clean (no forked solver state); same as Dask's workers
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)),
-                                   mp_context=mp.get_context("spawn"), initializer=_worker_init)
-        futs = {pool.submit(_run_case_safe, c.case_id, c.content, c.labels): c for c in pending}
-        retry = []
-        try:
-            for f in as_completed(futs):
-                c = futs[f]
-                try:
-                    res = f.result()
-                except BrokenProcessPool:
-                    crashes[c.case_id] = crashes.get(c.case_id, 0) + 1
-                    if crashes[c.case_id] >= 2:
-                        on_result(c.case_id, "failed", "worker process died twice while running "
-                                  "this case (crash in the solver?)", 0.0)
-                    else:
-                        retry.append(c)
-                    continue
-                on_result(*res)
-        except BaseException:
-            _kill_pool(pool)
-            raise
-        pool.shutdown(wait=True)
-        pending = retry
+    # spawn: workers start clean (no forked solver state), as Dask's workers do
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                               initializer=_worker_init)
+    futs = {pool.submit(_run_case_safe, c.case_id, c.content, c.labels): c for c in cases}
+    crashed = []
+    try:
+        for f in as_completed(futs):
+            try:
+                res = f.result()
+            except BrokenProcessPool:
+                crashed.append(futs[f])
+                continue
+            on_result(*res)
+    except BaseException:
+        _kill_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+    return crashed
 
 
 def _kill_pool(pool) -> None:

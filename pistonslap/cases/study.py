@@ -247,8 +247,8 @@ def case_id(content: dict) -> str:
 def block_content(ref: str | None, overrides: dict | None = None, base: Study | None = None) -> dict | None:
     """What identifies a block in a case: its name and its full validated configuration.
 
-    The configuration (not the file name) goes into the id, so editing a
-    block YAML gives new case ids.
+    The configuration goes into the id, so editing a block YAML gives new
+    case ids; where the file lies does not.
     """
     if ref is None:
         return None
@@ -262,7 +262,8 @@ def block_content(ref: str | None, overrides: dict | None = None, base: Study | 
         from ..config import replace_path
         for k, v in overrides.items():
             cfg = replace_path(cfg, k, v, "block.")
-    return {"name": Path(str(ref)).stem, "path": str(path), "config": block_config_mapping(cfg),
+    # not the path: the same block found elsewhere (another checkout) is the same case
+    return {"name": Path(str(ref)).stem, "config": block_config_mapping(cfg),
             "overrides": dict(overrides or {})}
 
 

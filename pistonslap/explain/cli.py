@@ -34,7 +34,6 @@ def register(subparsers):
 
 
 def _run(args) -> int:
-    from dataclasses import replace
     from pathlib import Path
 
     from ..config import ConfigError

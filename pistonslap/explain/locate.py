@@ -43,10 +43,12 @@ __all__ = ["CompareSettings", "Comparison", "compare_all", "bonferroni_z", "find
 @dataclass(frozen=True)
 class CompareSettings:
     """Statistics settings (see the module docstring)."""
-    model_floor: float = 0.2          #: ln-energy units (0.2 = +-0.9 dB of energy)
+    model_floor: float = 0.45         #: ln-energy units (0.45 = +-2 dB of energy)
     noise_percentile: float = 15.0    #: which quiet windows set the additive noise N_b
     shrink_dof: float = 6.0           #: pseudo degrees of freedom of the pooled scatter
-    scatter_floor: float = 0.15       #: std of ln E below which scatter is not told apart
+    #: cycle-to-cycle std of ln E a model without variation may miss unnoticed: slap
+    #: energy is very sensitive to combustion (1 % COV of peak pressure gave 0.2-0.5)
+    scatter_floor: float = 0.5
     scatter_top_fraction: float = 0.25  #: loudest windows used for the scatter feature
     alpha: float = 0.01               #: family-wise error rate of the locate step
     fit_gain: bool = True             #: fit the shared sensor gain (else g = 1)
@@ -88,7 +90,9 @@ def _log_mean_se(energy: np.ndarray, shrink_dof: float):
     m = np.maximum(m, tiny)
     if n >= 2:
         s2 = energy.var(axis=1, ddof=1) / n / m ** 2       # delta method on ln(mean)
-        pooled = np.median(s2, axis=1, keepdims=True)
+        # pooled over the band's windows by the mean (loud windows dominate): shrinking a
+        # cell towards it never makes a noisy slap window look more certain than its band
+        pooled = np.mean(s2, axis=1, keepdims=True)
         dof = n - 1
         s2 = (dof * s2 + shrink_dof * pooled) / (dof + shrink_dof)
     else:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -22,10 +21,9 @@ import numpy as np
 from ..config import PistonslapError
 from .features import FeatureSpec
 from .library import default_library, library_by_name
-from .locate import (CompareSettings, compare_all, find_regions, scatter_significant,
-                     significance_mask)
+from .locate import CompareSettings, find_regions, scatter_significant, significance_mask
 from .problem import Problem
-from .selector import FitResult, Selector, SelectorSettings
+from .selector import Selector, SelectorSettings
 from .simulator import SimSettings, Simulator
 
 __all__ = ["ExplainSettings", "explain", "choose_fit_ops", "residual_summary"]

@@ -10,7 +10,6 @@ profiled out). The optimiser (:mod:`.selector`) only sees residual vectors.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from typing import Callable
 
@@ -84,7 +83,7 @@ class Problem:
 
     def features(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Aligned]]:
         """Simulated features, ``out[i][j]`` for ``models[i]`` at operating point ``ops[j]``."""
-        jobs, slots = [], []
+        jobs = []
         for m in models:
             eng = self.engine_for(m)
             cyc = self.cycles_for(m)
@@ -92,9 +91,7 @@ class Problem:
                 r = self.recordings[o]
                 jobs.append(SimJob(eng, r.speed_rpm, r.load_Nm, cyc, self.simulator.settings.seed))
         keys = [job_key(j, self.simulator.settings) for j in jobs]
-        need = [i for i, k in enumerate(keys)]
-        # only simulate what has no aligned feature cached for every filter combination
-        recs = None
+        # only simulate what has no aligned feature cached for its filter combination
         out_flat = []
         pending = []
         for i, m in enumerate(models):

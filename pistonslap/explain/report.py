@@ -122,6 +122,27 @@ def _figures(out: Path, extras) -> list[tuple[str, str]]:
     _savefig(fig, p)
     plt.close(fig)
     figs.append(("Envelope harmonics: amplitude and phase", p.name))
+    # harmonic residual map: ln amplitude ratio recording / model, per operating point
+    nh = problem.spec.n_harmonics
+    fig, axs = plt.subplots(1, 2, figsize=(10, 0.5 * n + 1.8), squeeze=False)
+    for ax, tag, feats, comps in ((axs[0][0], "original", feats_base, base),
+                                  (axs[0][1], "updated", feats_after, after)):
+        m = np.zeros((n, nh))
+        for i in range(n):
+            ar, _ = problem.rec_features[i].harmonics(nh)
+            am, _ = feats[i].harmonics(nh)
+            m[i] = np.log(np.maximum(ar, 1e-30) / np.maximum(am * comps[i].gain ** 2, 1e-30))
+        im = ax.imshow(m, aspect="auto", cmap="RdBu_r", vmin=-2, vmax=2,
+                       extent=[0.25, nh / 2 + 0.25, n - 0.5, -0.5])
+        ax.set_yticks(range(n))
+        ax.set_yticklabels(labels, fontsize=6)
+        ax.set_xlabel("order (per revolution)", fontsize=7)
+        ax.set_title(f"ln(recording / {tag} model) of envelope harmonics", fontsize=8)
+    fig.colorbar(im, ax=axs, shrink=0.8)
+    p = out / "figures" / "harmonic_residual.png"
+    _savefig(fig, p)
+    plt.close(fig)
+    figs.append(("Residual by harmonic and operating point", p.name))
     # residual per operating point
     from .pipeline import residual_summary
     fig, ax = plt.subplots(figsize=(max(4, 0.9 * n + 2), 3))

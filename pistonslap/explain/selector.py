@@ -43,6 +43,7 @@ class SelectorSettings:
     shortlist: int = 2
     probe: float = 0.15          #: probe step in unit coordinates
     two_sided_probes: bool = False  #: probe both directions (twice the simulations)
+    grid_starts: int = 5         #: extra starts spread over a one-parameter model candidate's range
     fd_step: float = 0.03        #: Jacobian step in unit coordinates (model physics)
     fd_step_filter: float = 0.005  #: the same for post-simulation filters (cheap, sharp)
     max_nfev_model: int = 4      #: least-squares evaluations when simulations are involved
@@ -308,6 +309,13 @@ class Selector:
                 self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
                               f"(screen score {r['score']:.1f})")
                 starts = [{**cur.model, name: s} for s in r["starts"]]
+                cand = self.p.library[name]
+                if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1:
+                    # multiple starts over the whole range: slap responses are not smooth
+                    # in every parameter, and a local refit can stop at a side minimum
+                    par = cand.parameters[0]
+                    for u in np.linspace(0.0, 1.0, st.grid_starts + 2)[1:-1]:
+                        starts.append({**cur.model, name: {par.name: par.from_unit(u)}})
                 f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
                 fits.append((f, name))
                 self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,

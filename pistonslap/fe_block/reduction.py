@@ -98,10 +98,11 @@ class _Factor:
 
 
 def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400, *,
-                  keep_basis: bool = False) -> ReducedModel:
+                  correction: bool = True, keep_basis: bool = False) -> ReducedModel:
     """Reduce ``full`` keeping every fixed-interface mode below ``cutoff_hz``.
 
-    ``keep_basis`` keeps the constraint and fixed-interface modes (for
+    ``correction`` appends one correction (residual) vector per interface
+    DOF (see :func:`_add_correction_modes`). ``keep_basis`` keeps the constraint and fixed-interface modes (for
     expanding reduced results to the full mesh in checks).
     """
     t0 = time.perf_counter()
@@ -114,7 +115,7 @@ def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400, *,
     fac = _Factor(Kii)
     t1 = time.perf_counter()
     with threadpool_limits(1):  # ARPACK's small BLAS calls thrash with >1 thread on a busy machine
-        psi, phi, f = _cb_modes(fac, Kii, Kib, Mii, nb, ni, cutoff_hz, max_modes)
+        psi, phi, f = _cb_modes(fac, Kii, Kib, Mii, Mib, nb, ni, cutoff_hz, max_modes, correction)
     t2 = time.perf_counter()
     rm = _assemble_reduced(full, K, M, Kib, Mib, Mii, psi, phi, f, nb, ni,
                            dict(factor_s=t1 - t0, modes_s=t2 - t1, n_dof_full=N))
@@ -124,7 +125,7 @@ def craig_bampton(full: FullModel, cutoff_hz: float, max_modes: int = 400, *,
     return rm
 
 
-def _cb_modes(fac, Kii, Kib, Mii, nb, ni, cutoff_hz, max_modes):
+def _cb_modes(fac, Kii, Kib, Mii, Mib, nb, ni, cutoff_hz, max_modes, correction):
     psi = -fac.solve(Kib.toarray()) if nb else np.zeros((ni, 0))  # constraint modes (ni, nb)
     # fixed-interface modes by shift-invert Lanczos on the same factor
     op = spla.LinearOperator((ni, ni), matvec=fac.solve, dtype=float)
@@ -140,7 +141,33 @@ def _cb_modes(fac, Kii, Kib, Mii, nb, ni, cutoff_hz, max_modes):
         k = int(min(max_modes, max(k + 20, k * cutoff_hz / f[-1] * 1.3)))
     keep = f <= cutoff_hz
     keep[: max(1, int(keep.sum()))] = True
-    return psi, phi[:, keep], f[keep]
+    phi, f = phi[:, keep], f[keep]
+    if nb and correction:
+        phi, f = _add_correction_modes(fac, Kii, Mii, Mib, psi, phi, f)
+    return psi, phi, f
+
+
+def _add_correction_modes(fac, Kii, Mii, Mib, psi, phi, f):
+    """Append modal-truncation-augmentation vectors: the static interior response to the
+    inertia loads of the constraint modes, made M- and K-orthogonal to the kept modes.
+
+    They carry what the truncated fixed-interface modes would contribute
+    quasi-statically to the inertia-driven response (measured on the test
+    slice at 6.4 kHz: 3 dB error in FRF valleys without them at a 12 kHz cutoff).
+    """
+    R = fac.solve(Mii @ psi + Mib.toarray())
+    mphi = phi / np.sqrt(np.einsum("ij,ij->j", phi, Mii @ phi))
+    R = R - mphi @ (mphi.T @ (Mii @ R))
+    mR = R.T @ (Mii @ R)
+    mR = 0.5 * (mR + mR.T)
+    ev, V = np.linalg.eigh(mR)
+    ok = ev > ev.max() * 1e-10
+    B = R @ (V[:, ok] / np.sqrt(ev[ok]))  # M-orthonormal
+    kB = B.T @ (Kii @ B)
+    w2, Q = np.linalg.eigh(0.5 * (kB + kB.T))
+    extra = B @ Q
+    fx = np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi)
+    return np.hstack([phi, extra]), np.concatenate([f, fx])
 
 
 def _assemble_reduced(full, K, M, Kib, Mib, Mii, psi, phi, f, nb, ni, info):

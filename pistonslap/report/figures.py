@@ -112,6 +112,7 @@ def fig_detection_outputs(cases, threshold=0.5):
     p = np.array([c["p_slap"] for c in cases])
     col = [SLAP_C if c["true_slap"] else NORMAL_C for c in cases]
     ax.bar(x, p, color=col, width=0.7)
+    ax.scatter(x, p, c=col, s=14, zorder=4, edgecolors="k", linewidths=0.4)  # visible near 0 too
     ax.scatter(x, [1.0 if c["true_slap"] else 0.0 for c in cases], marker="_", color="k", s=60,
                label="target", zorder=3)
     ax.axhline(threshold, color="gray", ls="--", lw=0.8, label=f"threshold {threshold:g}")
