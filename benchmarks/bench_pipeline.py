@@ -68,9 +68,12 @@ def main(argv=None) -> int:
     print(f"flexible block, same case:            median {flex:.2f} s "
           f"(runs {', '.join(f'{x:.2f}' for x in fr)}), ratio {flex / rigid:.1f}x rigid, "
           f"{flex / sim_s:.0f} s per simulated s", flush=True)
-    feat, _, _ = _t(lambda: envelope_features(rec, band_hz=cfg.band_hz, n_harmonics=cfg.n_harmonics),
-                    a.repeats)
-    print(f"features per recording:               median {feat:.3f} s")
+    try:
+        feat, _, _ = _t(lambda: envelope_features(rec, band_hz=cfg.band_hz, n_harmonics=cfg.n_harmonics),
+                        a.repeats)
+        print(f"features per recording:               median {feat:.3f} s")
+    except Exception as e:  # e.g. too few cycles for the features: say so, keep the timings
+        print(f"features per recording: failed ({type(e).__name__}: {e})")
     for label, c in (("full", RunConfig(cycles=cfg.cycles)), ("quick", RunConfig.quick(cycles=cfg.cycles))):
         cases = (training_cases(c, bpath)[1] + rig_cases(c, bpath) + calibration_cases(c, bpath))
         simulated = sum((c.cycles + c.warmup_cycles) * 120.0 / cs.speed_rpm for cs in cases)

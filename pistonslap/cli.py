@@ -17,7 +17,8 @@ from .config import PistonslapError
 COMMAND_MODULES = [
     "pistonslap.engine_model.cli",   # simulate
     "pistonslap.engine_model.pressure_cli",  # pressure, pressure-fit
-    "pistonslap.fe_block.cli",       # block-build, update-block
+    "pistonslap.fe_block.cli",       # block
+    "pistonslap.fe_block.update_cli",  # update-block
     "pistonslap.signal.cli",         # features, kurtogram
     "pistonslap.cases.cli",          # sweep, cases, import, rig
     "pistonslap.classifiers.cli",    # train, diagnose

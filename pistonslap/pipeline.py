@@ -66,10 +66,11 @@ class RunConfig:
     #: ``block_overrides``); "default" = bundled ``default`` block, or the
     #: built-in BlockConfig defaults when none is bundled
     block: str = "default"
-    #: engine cycles recorded per case (after warm-up). 3 is the least that works on
-    #: simulations: a record starts on a tacho pulse, whose edge is not seen, and
-    #: the features need 5 pulses (two cycles)
-    cycles: int = 3
+    #: engine cycles recorded per case (after warm-up). 4 is the least that works on
+    #: simulations: a simulated record starts on the cylinder-1 firing pulse, whose
+    #: edge the tacho detector cannot see, so the first complete firing-anchored
+    #: cycle starts at 720 deg and 4 recorded cycles give the 2 the features need
+    cycles: int = 4
     warmup_cycles: int = 1
     speeds_rpm: tuple | None = None
     loads_Nm: tuple | None = None
@@ -92,7 +93,7 @@ class RunConfig:
     label: str = "full"
 
     def __post_init__(self):
-        check_range("cycles", self.cycles, 3, 100)
+        check_range("cycles", self.cycles, 4, 100)
         check_range("warmup_cycles", self.warmup_cycles, 0, 10)
         check_range("calibration_repeats", self.calibration_repeats, 2, 100)
         check_range("cv", self.cv, 2, 20)
@@ -704,7 +705,7 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, help="simulation processes (default: all cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run simulations on a Dask cluster")
     p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
-    p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 3, at least 3)")
+    p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 4, at least 4)")
     p.add_argument("--block", help="block YAML path or bundled name (default: 'default')")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)

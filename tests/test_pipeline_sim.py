@@ -40,8 +40,9 @@ def _block_yaml(path: Path) -> str:
 
 
 def tiny_config(block: str) -> RunConfig:
-    # warm-up 0, 3 cycles: the cheapest run that still gives the 5 tacho pulses the features need
-    return RunConfig(block=block, cycles=3, warmup_cycles=0, speeds_rpm=(2000.0,), loads_Nm=(80.0,),
+    # warm-up 0, 4 cycles: the cheapest run that still gives the two firing-anchored cycles
+    # the features need (RunConfig.cycles explains why 4)
+    return RunConfig(block=block, cycles=4, warmup_cycles=0, speeds_rpm=(2000.0,), loads_Nm=(80.0,),
                      fault_states=TRAIN_STATES, rig_states=RIG_STATES,
                      calibration_points=((2000.0, 80.0),), calibration_repeats=2,
                      ga_generations=3, ga_population=6, cv=2, hidden_sizes=(5,),

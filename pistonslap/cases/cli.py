@@ -18,6 +18,8 @@ def register(subparsers) -> None:
     p.add_argument("--retry-failed", action="store_true", help="run again cases that failed before")
     p.add_argument("--limit", type=int, help="run at most this many of the study's cases (first ones)")
     p.add_argument("--block", help="block YAML path/name replacing the study's block (flexible block)")
+    p.add_argument("--rigid", action="store_true", help="rigid bore instead of the study's block "
+                   "(quick; no accelerometer channel)")
     p.set_defaults(func=_sweep)
 
     c = subparsers.add_parser("cases", help="expand a study, or list/show the cases in a store")
@@ -120,6 +122,8 @@ def _sweep(args) -> int:
     study = load_study(args.study)
     if args.block:
         study = replace(study, block=args.block)
+    if args.rigid:
+        study = replace(study, block=None)
     cases = expand_study(study)
     if args.limit is not None:
         cases = cases[:max(args.limit, 0)]

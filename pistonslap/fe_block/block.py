@@ -74,6 +74,19 @@ class FlexibleBlock:
     def from_yaml(cls, path_or_name, engine=None, **kw) -> "FlexibleBlock":
         return cls(load_block_config(path_or_name), engine, **kw)
 
+    @classmethod
+    def for_engine(cls, config, engine, **kw) -> "FlexibleBlock":
+        """Block for ``engine`` with patches at the engine model's skirt heights at TDC.
+
+        ``config`` is a BlockConfig or a YAML path/name.
+        """
+        from ..engine_model.model import skirt_heights_at_tdc
+
+        if not isinstance(config, BlockConfig):
+            config = load_block_config(config)
+        kw.setdefault("patch_heights_m", skirt_heights_at_tdc(engine))
+        return cls(config, engine, **kw)
+
     @property
     def layout(self) -> dict:
         return dict(bore=self.bore, cylinder_spacing=self.cylinder_spacing,
@@ -178,7 +191,7 @@ class FlexibleBlockHandles:
             self.sensors.append(mbs.AddSensor(eii.SensorNode(
                 nodeNumber=nd, storeInternal=True, writeToFile=False,
                 outputVariableType=exu.OutputVariableType.Coordinates_tt)))
-        # Exudyn writes all sensors at solution.sensorsWritePeriod (one global setting):
+        # Exudyn writes all sensors at solution.sensors.writePeriod (one global setting):
         # the engine model sets it; accelerations() thins denser data to this period.
         self._write_period = float(write_period_s)
 

@@ -19,7 +19,7 @@ from .config import BlockConfig
 from .reduction import ReducedModel
 
 #: bump when the meaning of cached arrays changes
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 
 
 def cache_dir() -> Path:

@@ -137,7 +137,9 @@ def build_full_model(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_c
     Mp = (P.T @ M @ P).tocsr()
 
     # accelerometers: nearest node on the outer faces, acceleration along the axis
-    outer = _node_set(fem, "outer")
+    # any outside surface but the bores and the clamped feet (outer walls, ends, deck, ...)
+    outer = np.unique(np.concatenate([np.asarray(st["NodeNumbers"], int) for st in fem.nodeSets
+                                      if not st["Name"].startswith("bore") and st["Name"] != "foot"]))
     s_rows, s_pos, names = [], [], []
     for a in cfg.accelerometers:
         node = outer[np.argmin(np.linalg.norm(pos[outer] - np.asarray(a.position), axis=1))]

@@ -29,7 +29,7 @@ material:
   poissons_ratio: 0.26
   density: 7200.0
 reduction:
-  cutoff_hz: 12000.0
+  cutoff_hz: 10000.0    # + one correction vector per patch DOF; >= 8 kHz asked
   patch_radius: 0.008
   max_modes: 400
 damping:

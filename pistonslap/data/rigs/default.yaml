@@ -7,10 +7,10 @@
 name: rig_default
 description: virtual 3S-FE test rig (synthetic stand-in for the seed's measured engine)
 engine: toyota_3sfe
-# The rig's block differs from the training block in its wall thicknesses.
-# `block: null` = rigid bore (used until a flexible block is available; the
-# rig command says so).
-block: null
+# The rig's block is the training block (bundled 3sfe) with other wall
+# thicknesses (block_overrides). `pistonslap rig --block NAME` replaces the
+# base block; `--rigid` (or block: null) = rigid bore, no accelerometer.
+block: 3sfe
 block_overrides:
   geometry.liner_thickness: 0.0062       # training 0.007 m
   geometry.side_wall_thickness: 0.0068   # training 0.006 m

@@ -12,8 +12,8 @@
 name: paper
 description: seed training design, 72 slap + 28 normal-clearance cases (x4 variations = 288 + 112)
 engine: toyota_3sfe
-block: null            # rigid bore (no accelerometer channel!); use a flexible block with
-                       # `pistonslap sweep paper --block NAME` or set a block YAML here
+block: 3sfe            # the bundled flexible block (pistonslap/data/blocks/3sfe.yaml);
+                       # `sweep --block NAME` replaces it, `sweep --rigid` = rigid bore (no accel)
 operating_points:
   speeds_rpm: [1500, 2000, 3000]
   loads_Nm: [50, 80, 110]

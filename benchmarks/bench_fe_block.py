@@ -1,0 +1,122 @@
+"""Benchmark of the flexible block: build/cache times, per-cycle cost coupled to the
+engine (two-way) beside the rigid-block engine, mesh convergence, interface effect.
+
+    python benchmarks/bench_fe_block.py [--block 3sfe] [--repeats 2] [--skip-convergence]
+
+Prints medians; the machine is shared, so timings are noisy.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+
+def _median_time(fn, repeats):
+    ts = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def build_and_cache(block_name, engine):
+    from pistonslap.fe_block.block import FlexibleBlock
+
+    b = FlexibleBlock.for_engine(block_name, engine)
+    rm = b.reduced()
+    info = dict(rm.info)
+    print(f"[build] {b.last_load['source']} in {b.last_load['seconds']:.2f} s; cache {b.cache_path}")
+    print(f"[build] mesh {info.get('mesh_s', float('nan')):.1f} s, FE assembly {info.get('assemble_s', float('nan')):.1f} s, "
+          f"factor {info['factor_s']:.1f} s, modes {info['modes_s']:.1f} s, projection {info['project_s']:.1f} s; "
+          f"{info.get('n_nodes', '?')} nodes, {info['n_dof_full']} free DOFs, "
+          f"{len(rm.mode_hz) - rm.n_boundary} fixed-interface modes (to {rm.mode_hz[:len(rm.mode_hz) - rm.n_boundary].max():.0f} Hz) "
+          f"+ {rm.n_boundary} correction + {rm.n_boundary} patch coordinates")
+    t_load, _ = _median_time(lambda: FlexibleBlock.for_engine(block_name, engine).reduced(), 3)
+    print(f"[cache] second use loads in {t_load * 1e3:.1f} ms (median of 3)")
+    return b
+
+
+def per_cycle(engine, block, repeats, cycles=1):
+    from pistonslap.engine_model.simulate import simulate
+
+    def run():
+        return simulate(engine, 2000.0, 80.0, cycles=cycles, warmup_cycles=0, outputs="minimal", block=block)
+
+    t, rec = _median_time(run, repeats)
+    return t / cycles, rec
+
+
+def convergence_table(orders=(1, 2), sizes=((0.08, 0.04), (0.06, 0.03), (0.04, 0.02))):
+    """First clamped modes of a one-cylinder slice vs mesh size and element order."""
+    from pistonslap.fe_block.config import BlockConfig, BlockMesh
+    from pistonslap.fe_block.fe import build_full_model
+    from pistonslap.fe_block.frf import full_modes
+
+    rows = []
+    for order in orders:
+        for maxh, hb in sizes:
+            cfg = BlockConfig(mesh=BlockMesh(maxh=maxh, maxh_bore=hb, maxh_sensor=hb, order=order, grading=0.5))
+            t0 = time.perf_counter()
+            full = build_full_model(cfg, 0.086, 0.096, 1, (0.198, 0.158), with_patches=False)
+            f, _ = full_modes(full, 8)
+            rows.append((order, maxh, hb, full.K.shape[0], time.perf_counter() - t0, f))
+    ref = rows[-1][-1]
+    print("[convergence] one-cylinder slice, clamped feet, no patches; deviation vs the finest order-2 mesh")
+    print("  order  maxh   maxh_bore   DOFs    time_s   f1..f6 (Hz)                                   max|df| %")
+    for order, maxh, hb, n, t, f in rows:
+        dev = np.max(np.abs(f[:6] / ref[:6] - 1)) * 100
+        print(f"  {order:5d}  {maxh:.3f}  {hb:.3f}  {n:8d}  {t:7.1f}   {np.array2string(f[:6], precision=0)}  {dev:6.2f}")
+
+
+def interface_effect(radii=(0.005, 0.008, 0.012)):
+    """How far rigid patches move the modes of the bare (clamped) block."""
+    from pistonslap.fe_block.config import BlockConfig, BlockMesh, Reduction
+    from pistonslap.fe_block.fe import assemble_fe, build_full_model
+    from pistonslap.fe_block.frf import full_modes, pair_modes
+
+    base = BlockConfig(mesh=BlockMesh(maxh=0.06, maxh_bore=0.015, maxh_sensor=0.03, grading=0.5))
+    fem, *_ = assemble_fe(base, 0.086, 0.096, 1)
+    bare = build_full_model(base, 0.086, 0.096, 1, (0.198, 0.158), with_patches=False, fem=fem)
+    fb, pb = full_modes(bare, 12)
+    print("[interface] rigid translation patches (4 per bore) vs bare block, one-cylinder slice")
+    for r in radii:
+        cfg = BlockConfig(mesh=base.mesh, reduction=Reduction(patch_radius=r))
+        pat = build_full_model(cfg, 0.086, 0.096, 1, (0.198, 0.158), fem=fem)
+        fp, pp = full_modes(pat, 12)
+        # compare on the DOFs both share (all free nodes away from the patches): frequencies by order
+        shift = (fp[:12] / fb[:12] - 1) * 100
+        print(f"  patch radius {r * 1e3:4.1f} mm ({int(np.mean(pat.patch_node_counts))} nodes/patch): "
+              f"mode shift mean {np.mean(shift):+.2f} %, max {np.max(np.abs(shift)):.2f} % (first 12 modes)")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--block", default="3sfe")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--skip-convergence", action="store_true")
+    args = ap.parse_args(argv)
+
+    from pistonslap.engine_model.engine import load_engine
+
+    engine = load_engine()
+    blk = build_and_cache(args.block, engine)
+    t_rigid, _ = per_cycle(engine, None, args.repeats)
+    t_flex, rec = per_cycle(engine, blk, args.repeats)
+    a = rec["accel"].data
+    print(f"[cycle] 2000 rpm, 80 N m, 4 cylinders, one core-ish (shared machine), median of {args.repeats}:")
+    print(f"  rigid block      {t_rigid:6.2f} s per engine cycle")
+    print(f"  flexible, 2-way  {t_flex:6.2f} s per engine cycle  (ratio {t_flex / t_rigid:.2f}x; target <= 1.5 s)")
+    print(f"  accel rms {np.sqrt(np.mean(a ** 2)):.1f} m/s^2, peak {np.max(np.abs(a)):.1f} m/s^2")
+    print("  earlier measurement (notes): ObjectFFRFreducedOrder, 4 cyl + 58 coords: 59 s per cycle")
+    if not args.skip_convergence:
+        convergence_table()
+        interface_effect()
+
+
+if __name__ == "__main__":
+    main()
