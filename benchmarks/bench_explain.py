@@ -262,7 +262,7 @@ def _truth_block(spec, factor, engine):
 
 
 def score(truth: dict, rep: dict) -> dict:
-    kind = truth["kind"]
+    kind = truth["kind"] or "null"   # /truth stores None as "null" (resumed trials)
     found = rep["found"]
     first = found[0]["physics"] if found else None
     res = rep["residual"]
@@ -313,7 +313,13 @@ def run_trial(i, args, out: Path):
     work = out / "work" / f"trial_{i:03d}"
     work.mkdir(parents=True, exist_ok=True)
     ops = OPS[args.ops]
-    paths, truth = make_recordings(i, args.seed, ops, work, args)
+    tfile = work / "truth.json"
+    if tfile.exists():      # resume: the truth recordings of this trial are already made
+        truth = json.loads(tfile.read_text())
+        paths = [Path(p) for p in truth.pop("_paths")]
+    else:
+        paths, truth = make_recordings(i, args.seed, ops, work, args)
+        tfile.write_text(json.dumps({**truth, "_paths": [str(p) for p in paths]}, default=str))
     t_rec = time.perf_counter() - t0
     recs = [Recording.read(p) for p in paths]          # blinded: /truth is not read
     st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),

@@ -84,14 +84,15 @@ def interface_effect(radii=(0.005, 0.008, 0.012)):
     bare = build_full_model(base, 0.086, 0.096, 1, (0.198, 0.158), with_patches=False, fem=fem)
     fb, pb = full_modes(bare, 12)
     print("[interface] rigid translation patches (4 per bore) vs bare block, one-cylinder slice")
-    for r in radii:
-        cfg = BlockConfig(mesh=base.mesh, reduction=Reduction(patch_radius=r))
-        pat = build_full_model(cfg, 0.086, 0.096, 1, (0.198, 0.158), fem=fem)
-        fp, pp = full_modes(pat, 12)
-        # compare on the DOFs both share (all free nodes away from the patches): frequencies by order
-        shift = (fp[:12] / fb[:12] - 1) * 100
-        print(f"  patch radius {r * 1e3:4.1f} mm ({int(np.mean(pat.patch_node_counts))} nodes/patch): "
-              f"mode shift mean {np.mean(shift):+.2f} %, max {np.max(np.abs(shift)):.2f} % (first 12 modes)")
+    for ties in ("xyz", "x"):
+        for r in radii:
+            cfg = BlockConfig(mesh=base.mesh, reduction=Reduction(patch_radius=r, patch_ties=ties))
+            pat = build_full_model(cfg, 0.086, 0.096, 1, (0.198, 0.158), fem=fem)
+            fp, pp = full_modes(pat, 12)
+            # frequencies compared in order (the first 12 modes are well separated here)
+            shift = (fp[:12] / fb[:12] - 1) * 100
+            print(f"  ties {ties:3s} radius {r * 1e3:4.1f} mm ({int(np.mean(pat.patch_node_counts))} nodes/patch): "
+                  f"mode shift mean {np.mean(shift):+.2f} %, max {np.max(np.abs(shift)):.2f} % (first 12 modes)")
 
 
 def main(argv=None):

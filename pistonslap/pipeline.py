@@ -63,9 +63,9 @@ class RunConfig:
     study: str = "paper"
     rig: str = "default"
     #: block YAML name/path for training and rig (the rig applies its own
-    #: ``block_overrides``); "default" = bundled ``default`` block, or the
-    #: built-in BlockConfig defaults when none is bundled
-    block: str = "default"
+    #: ``block_overrides``); default the bundled coarse 3S-FE block (made for
+    #: sweeps); "default" = the built-in BlockConfig defaults
+    block: str = "3sfe_coarse"
     #: engine cycles recorded per case (after warm-up). 4 is the least that works on
     #: simulations: a simulated record starts on the cylinder-1 firing pulse, whose
     #: edge the tacho detector cannot see, so the first complete firing-anchored
@@ -706,6 +706,6 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run simulations on a Dask cluster")
     p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
     p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 4, at least 4)")
-    p.add_argument("--block", help="block YAML path or bundled name (default: 'default')")
+    p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_coarse)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)

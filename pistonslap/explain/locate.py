@@ -10,7 +10,6 @@ uncertainty of each cell combines
 - the standard error of the recording's cycle mean (from its cycle-to-cycle
   scatter, shrunk towards the band's median so that few cycles still give a
   usable estimate),
-- the same for the simulation (non-zero when it has cycle-to-cycle variation),
 - a model floor ``model_floor`` (ln units) for what no candidate is meant
   to explain (a block that differs slightly, discretisation).
 
@@ -126,7 +125,6 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
     if rec.energy.shape[0] != sim.energy.shape[0] or rec.energy.shape[2] != sim.energy.shape[2]:
         raise ValueError("recording and simulation features have different shapes")
     m_rec, s2_rec = rec_stats if rec_stats is not None else _log_mean_se(rec.energy, st.shrink_dof)
-    m_sim, s2_sim = _log_mean_se(sim.energy, st.shrink_dof)
     g2 = math.exp(2 * ln_gain)
     model = g2 * sim.energy.mean(axis=1)
     diff = m_rec - model
@@ -136,9 +134,11 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
     tiny = 1e-6 * np.median(m_rec, axis=1, keepdims=True)
     f_rec = np.log(m_rec + tiny)
     f_mod = np.log(model_e + tiny)
-    # the simulation's relative SE applies to its signal share of the model energy
-    share = model / np.maximum(model_e, 1e-300)
-    sigma = np.sqrt(s2_rec + s2_sim * share ** 2 + st.model_floor ** 2)
+    # only the recording's scatter and the model floor set sigma: letting a simulation's
+    # own cycle-to-cycle spread widen it would let any candidate that adds variation
+    # "improve" the fit by loosening the yardstick (its spread is compared through the
+    # scatter features instead)
+    sigma = np.sqrt(s2_rec + st.model_floor ** 2)
     z = (f_rec - f_mod) / sigma
     # loud windows: in the top fraction and well above the band's quiet level (noise
     # windows have a large log-energy scatter of their own)

@@ -86,8 +86,12 @@ class Reduction:
     cutoff_hz: float = 12000.0
     patch_radius: float = 0.008  # rigid interface patch radius on the bore (m)
     max_modes: int = 400
+    #: "xyz": patch nodes move rigidly with the patch; "x": they share only the x
+    #: (contact-normal) displacement, y/z follow the centre node (stiffens thin walls less)
+    patch_ties: str = "xyz"
 
     def __post_init__(self):
+        check_choice("patch_ties", self.patch_ties, ("xyz", "x"))
         check_positive("cutoff_hz", self.cutoff_hz)
         check_positive("patch_radius", self.patch_radius)
         check_range("max_modes", self.max_modes, 1)

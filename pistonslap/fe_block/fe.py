@@ -116,22 +116,25 @@ def build_full_model(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_c
                 raise ConfigError("reduction.patch_radius", r, "small enough that patches do not overlap")
             in_patch[g] = k
 
-    # map free DOFs -> patched DOFs: interior nodes keep their DOFs, patch nodes follow the patch
-    interior_nodes = np.where(~clamped & (in_patch < 0))[0]
-    n_int = 3 * len(interior_nodes)
+    # map free DOFs -> patched DOFs. ties "xyz": every patch node moves with the patch
+    # (rigid translation); "x": patch nodes share only the x (contact) displacement and
+    # the patch's y, z are those of its centre node (less stiffening of thin walls).
     n_p = len(keys) if with_patches else 0
-    col_of_node = np.full(n, -1)
-    col_of_node[interior_nodes] = np.arange(len(interior_nodes))
-    rows, cols = [], []
+    ties = getattr(cfg.reduction, "patch_ties", "xyz")
+    centre = np.full(n, False)
+    if with_patches:
+        for k, g in enumerate(groups):
+            centre[g[np.argmin(np.linalg.norm(pos[g] - refs[k], axis=1))]] = True
     free_nodes = np.where(~clamped)[0]
-    for j in range(3):
-        full_dof = 3 * free_nodes + j
-        c = np.where(in_patch[free_nodes] >= 0, n_int + 3 * in_patch[free_nodes] + j,
-                     3 * col_of_node[free_nodes] + j)
-        rows.append(full_dof)
-        cols.append(c)
-    rows = np.concatenate(rows)
-    cols = np.concatenate(cols)
+    dof_node = np.repeat(free_nodes, 3)
+    dof_dir = np.tile(np.arange(3), len(free_nodes))
+    k_of = in_patch[dof_node]
+    tied = (k_of >= 0) & ((ties == "xyz") | (dof_dir == 0) | centre[dof_node])
+    n_int = int(np.sum(~tied))
+    cols = np.empty(len(dof_node), int)
+    cols[~tied] = np.arange(n_int)
+    cols[tied] = n_int + 3 * k_of[tied] + dof_dir[tied]
+    rows = 3 * dof_node + dof_dir
     P = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * n, n_int + 3 * n_p))
     Kp = (P.T @ K @ P).tocsr()
     Mp = (P.T @ M @ P).tocsr()

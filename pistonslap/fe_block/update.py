@@ -1,10 +1,17 @@
-"""Model updating of the block against measured FRFs.
+"""Model updating of the block against measured FRFs (EXPERIMENTAL, see below).
 
 Chain: measured accelerance FRFs (one input, several outputs) -> modes
 identified with sdypy-EMA (LSCF poles, automatic stabilisation, LSFD
 shapes) -> paired with FE modes by MAC -> wall thicknesses fitted by
 Gauss-Newton on the paired frequencies (finite-difference sensitivities,
-re-meshing each evaluation) -> report.
+re-meshing each evaluation).
+
+Status: identification and MAC pairing are tested (``tests/test_fe_block_frf_io.py``).
+:func:`update_thickness` runs, but with re-meshing at every evaluation it did
+NOT recover thicknesses to the issue's 2% on a one-cylinder slice (side wall
+and liner +-5% move the modes by < 0.6%, the same size as the re-meshing
+noise): it needs a fixed-topology (morphed) mesh. No ``update-block``
+command is offered on top of it yet.
 """
 from __future__ import annotations
 
@@ -73,7 +80,7 @@ def identify_modes(frf: np.ndarray, freq_hz: np.ndarray, lower: float, upper: fl
     except ImportError as e:  # pragma: no cover
         raise ConfigError("sdypy-EMA", None, "installed (pip install sdypy-EMA)") from e
     m = EMA.Model(frf=np.asarray(frf).T, freq=np.asarray(freq_hz), lower=lower, upper=upper,
-                  pol_order_high=pol_order_high, frf_type="accelerance")
+                  pol_order_high=pol_order_high, frf_form="accelerance")
     m.get_poles(method="lscf", show_progress=False)
     cands = []
     for order in range(min_stable, len(m.all_poles)):
