@@ -47,8 +47,65 @@ def per_cycle(engine, block, repeats, cycles=1):
     def run():
         return simulate(engine, 2000.0, 80.0, cycles=cycles, warmup_cycles=0, outputs="minimal", block=block)
 
-    t, rec = _median_time(run, repeats)
-    return t / cycles, rec
+    walls, cpus, rec = [], [], None
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        rec = run()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls) / cycles, statistics.median(cpus) / cycles, rec
+
+
+def formulation_variants(engine, block_name, fraction=0.05):
+    """Per-cycle cost (from ``fraction`` of a cycle) of the two-way block under variants.
+
+    The linear-solver variant swaps Exudyn's enum in this process only (the
+    engine model hard-codes EXUdense); truncations slice the cached reduced
+    model (a smaller Ritz basis, no correction vectors).
+    """
+    import exudyn as exu
+
+    from pistonslap.engine_model.model import CrankTrainModel, ModelOptions
+    from pistonslap.engine_model.pressure import pressures
+    from pistonslap.engine_model.simulate import default_step_s
+    from pistonslap.fe_block.block import FlexibleBlock
+
+    trace = pressures(engine, 2000.0, 80.0, n_cycles=1, seed=0)
+    original = exu.LinearSolverType.EXUdense
+
+    def run(block, solver, skirt="auto"):
+        exu.LinearSolverType.EXUdense = solver
+        try:
+            m = CrankTrainModel(engine, 2000.0, 80.0, trace, block=block, step_s=default_step_s(25600.0),
+                                options=ModelOptions(skirt_elements=skirt))
+            raw = m.run(0.06 * fraction, accel_period_s=1 / 25600.0)
+            st = raw.solver_stats or {}
+            # wall is inflated on a shared machine; process CPU time is the one-core cost
+            return (f"wall {raw.wall_s / fraction:6.2f}  cpu {st.get('cpu_s', float('nan')) / fraction:6.2f}  "
+                    f"(Jacobian updates {st.get('jacobian_updates')}, steps {st.get('steps')})")
+        finally:
+            exu.LinearSolverType.EXUdense = original
+
+    print(f"[variants] s per engine cycle, from {fraction} cycle each (2000 rpm, 80 N m):")
+    dense, eig = original, exu.LinearSolverType.EigenDense
+    print(f"  rigid, coordinate elements, EXUdense     {run(None, dense)}")
+    print(f"  rigid, connectors,          EXUdense     {run(None, dense, 'connectors')}")
+    print(f"  rigid, connectors,          EigenDense   {run(None, eig, 'connectors')}")
+    full = FlexibleBlock.for_engine(block_name, engine)
+    rm = full.reduced()
+    n_all = len(rm.mode_hz)
+    print(f"  flexible {rm.M.shape[0]} coords,         EXUdense     {run(full, dense)}")
+    print(f"  flexible {rm.M.shape[0]} coords,         EigenDense   {run(full, eig)}")
+    for nk in (70, 20):
+        if nk >= n_all:
+            continue
+        b = FlexibleBlock.for_engine(block_name, engine)
+        r = b.reduced()
+        k = r.n_boundary + nk
+        r.M, r.K = r.M[:k, :k].copy(), r.K[:k, :k].copy()
+        r.mode_hz, r.sensor_rows = r.mode_hz[:nk].copy(), r.sensor_rows[:, :k].copy()
+        print(f"  flexible {k} coords (modes to {r.mode_hz[-1]:.0f} Hz, no correction), EigenDense "
+              f"{run(b, eig)}")
 
 
 def convergence_table(orders=(1, 2), sizes=((0.08, 0.04), (0.06, 0.03), (0.04, 0.02))):
@@ -77,7 +134,7 @@ def interface_effect(radii=(0.005, 0.008, 0.012)):
     """How far rigid patches move the modes of the bare (clamped) block."""
     from pistonslap.fe_block.config import BlockConfig, BlockMesh, Reduction
     from pistonslap.fe_block.fe import assemble_fe, build_full_model
-    from pistonslap.fe_block.frf import full_modes, pair_modes
+    from pistonslap.fe_block.frf import full_modes
 
     base = BlockConfig(mesh=BlockMesh(maxh=0.06, maxh_bore=0.015, maxh_sensor=0.03, grading=0.5))
     fem, *_ = assemble_fe(base, 0.086, 0.096, 1)
@@ -106,14 +163,16 @@ def main(argv=None):
 
     engine = load_engine()
     blk = build_and_cache(args.block, engine)
-    t_rigid, _ = per_cycle(engine, None, args.repeats)
-    t_flex, rec = per_cycle(engine, blk, args.repeats)
+    t_rigid, c_rigid, _ = per_cycle(engine, None, args.repeats)
+    t_flex, c_flex, rec = per_cycle(engine, blk, args.repeats)
     a = rec["accel"].data
     print(f"[cycle] 2000 rpm, 80 N m, 4 cylinders, one core-ish (shared machine), median of {args.repeats}:")
-    print(f"  rigid block      {t_rigid:6.2f} s per engine cycle")
-    print(f"  flexible, 2-way  {t_flex:6.2f} s per engine cycle  (ratio {t_flex / t_rigid:.2f}x; target <= 1.5 s)")
+    print(f"  rigid block      wall {t_rigid:6.2f} s, cpu {c_rigid:6.2f} s per engine cycle")
+    print(f"  flexible, 2-way  wall {t_flex:6.2f} s, cpu {c_flex:6.2f} s per engine cycle "
+          f"(cpu ratio {c_flex / c_rigid:.1f}x; target <= 1.5 s)")
     print(f"  accel rms {np.sqrt(np.mean(a ** 2)):.1f} m/s^2, peak {np.max(np.abs(a)):.1f} m/s^2")
     print("  earlier measurement (notes): ObjectFFRFreducedOrder, 4 cyl + 58 coords: 59 s per cycle")
+    formulation_variants(engine, args.block)
     if not args.skip_convergence:
         convergence_table()
         interface_effect()

@@ -26,7 +26,7 @@ def test_coupled_engine_slap_bursts_at_sensor():
         factors = [1.0] * engine.n_cylinders
         factors[faulty - 1] = factor
         eng = replace_path(engine, "clearance.factors", factors)
-        rec = simulate(eng, 2000.0, 80.0, cycles=1, warmup_cycles=1, outputs="minimal", block=block)
+        rec = simulate(eng, 2000.0, 80.0, cycles=1, warmup_cycles=0, outputs="minimal", block=block)
         a, fs = rec["accel"].data, rec["accel"].fs
         crank = rec["crank_angle"].data
         sos = butter(4, [1000.0, 8000.0], btype="bandpass", fs=fs, output="sos")

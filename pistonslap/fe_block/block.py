@@ -151,9 +151,16 @@ class FlexibleBlock:
                                                 initialCoordinates_t=[0.0] * m,
                                                 numberOfODE2Coordinates=m))
         nodes.append(modal)
+        # Without a Jacobian function Exudyn differentiates this object numerically
+        # (one residual per coordinate: 33 ms per Jacobian at 204 coordinates, 80% of
+        # the run). With one, it adds K and D analytically and the function only
+        # supplies the (zero) force-derivative part.
+        zero = np.zeros_like(rm.K)
+        self._keep_jac = lambda mbs_, t, i, q, q_t, fq, fqt: zero
         obj = mbs.AddObject(eii.ObjectGenericODE2(nodeNumbers=nodes, massMatrix=rm.M,
                                                   stiffnessMatrix=rm.K,
-                                                  dampingMatrix=self.damping_matrix()))
+                                                  dampingMatrix=self.damping_matrix(),
+                                                  jacobianUserFunction=self._keep_jac))
         return FlexibleBlockHandles(markers=markers, patch_nodes=nodes[:-1], modal_node=modal,
                                     object_number=obj, sensor_names=list(rm.sensor_names),
                                     sensor_rows=np.asarray(rm.sensor_rows), n_boundary=nb)
@@ -206,7 +213,8 @@ class FlexibleBlockHandles:
         period = getattr(self, "_write_period", None)
         if period and len(t) > 1 and np.median(np.diff(t)) < 0.75 * period:
             grid = np.arange(t[0], t[-1] + 0.5 * period, period)
-            idx = np.clip(np.searchsorted(t, grid - 1e-12 * period), 0, len(t) - 1)
+            half = 0.5 * np.median(np.diff(t))  # nearest stored instant to each grid time
+            idx = np.clip(np.searchsorted(t, grid - half), 0, len(t) - 1)
             t, q = t[idx], q[idx]
         return t, q
 

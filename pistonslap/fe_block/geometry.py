@@ -25,7 +25,7 @@ def block_extent_z(cfg: BlockConfig, cylinder_spacing: float, n_cylinders: int) 
 
 def build_shape(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_cylinders: int):
     """OCC solid of the block in the global engine frame (m)."""
-    from netgen.occ import Axes, Box, Cylinder, Glue, Pnt, X, Y, Z
+    from netgen.occ import Axes, Box, Cylinder, Pnt, Y, Z
 
     g = cfg.geometry
     xo = outer_half_width(cfg, bore)

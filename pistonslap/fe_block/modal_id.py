@@ -44,17 +44,6 @@ class ModalEstimate:
         return len(self.freq_hz)
 
 
-def _realise(c: np.ndarray) -> np.ndarray:
-    """Rotate each complex column to its dominant real direction (normal-mode estimate)."""
-    out = np.empty(c.shape, float)
-    for j in range(c.shape[1]):
-        v = c[:, j]
-        # the angle that maximises sum(Re(v e^{-i a})^2): half the angle of sum(v^2)
-        a = 0.5 * np.angle(np.sum(v * v))
-        out[:, j] = np.real(v * np.exp(-1j * a))
-    return out
-
-
 def _stable_poles(pole_freq, pole_xi, f_lo, f_hi, f_tol, xi_tol, max_xi):
     """(freq, xi, order) of poles matched at the previous order."""
     out = []
@@ -92,11 +81,13 @@ def _cluster(stable, f_tol):
 
 def identify_modes(frf: FRFSet, f_lo: float, f_hi: float, *, max_order: int | None = None,
                    f_tol: float = 0.005, xi_tol: float = 0.1, max_xi: float = 0.1,
-                   min_fraction: float = 0.3) -> ModalEstimate:
+                   min_fraction: float = 0.3, min_residue: float = 0.02) -> ModalEstimate:
     """Modes between ``f_lo`` and ``f_hi`` (Hz) from the FRF matrix (all responses, all references).
 
     ``max_order`` is sdypy-EMA's ``pol_order_high`` (default 60); poles use the lines up to
-    ``1.15 * f_hi`` so modes near ``f_hi`` are not at the edge.
+    ``1.15 * f_hi`` so modes near ``f_hi`` are not at the edge. Modes whose
+    residue norm is below ``min_residue`` times the strongest one's are dropped
+    (the wireframe does not see them well enough for a shape).
     """
     from sdypy import EMA
 
@@ -137,8 +128,10 @@ def identify_modes(frf: FRFSet, f_lo: float, f_hi: float, *, max_order: int | No
             seen.append(fn[k])
     keep = np.array(keep, int)
     fn, xi, counts = fn[keep], xi[keep], counts[keep]
-    keep = (fn >= f_lo) & (fn <= f_hi)
     res = lsfd_real(frf, fn, xi, (0.9 * f_lo, min(1.05 * f_hi, frf.freq_hz[-1])))
+    # a mode the wireframe barely sees (residues at the noise level) has no usable shape
+    strength = np.linalg.norm(res.reshape(-1, len(fn)), axis=0)
+    keep = (fn >= f_lo) & (fn <= f_hi) & (strength >= min_residue * strength.max())
     fn, xi, counts, res = fn[keep], xi[keep], counts[keep], res[:, :, keep]
     best_ref = np.argmax(np.sum(np.abs(res) ** 2, axis=0), axis=0)  # (m,)
     shapes = np.stack([res[:, best_ref[j], j] for j in range(len(fn))], axis=1) \

@@ -11,7 +11,10 @@ builds. Frequencies are then smooth functions of the parameters.
 Morph fields (global frame of :mod:`.interface`; all piecewise linear):
 
 * ``side_wall_thickness``: x moves by ``sign(x) * ramp((|x| - x_inner) / t)``,
-  so the outer wall face moves out and the inner face stays.
+  so the outer wall face moves out and the inner face stays; the mounting
+  feet move out whole (blended over their height), so their clamped
+  undersides keep their size as a re-meshed block's would. (Without that
+  the morphed model sat 0.1-0.4 % stiffer than a re-meshed one.)
 * ``deck_thickness``: the jacket top (deck underside) moves down, deck top
   stays; a hat function in y between the jacket floor and the deck top.
 * ``floor_thickness``: the jacket floor's underside (crankcase roof) moves
@@ -51,7 +54,11 @@ def morph_field(name: str, cfg: BlockConfig, bore: float, pts: np.ndarray) -> np
     if name == "side_wall_thickness":
         xo = outer_half_width(cfg, bore)
         xi = xo - g.side_wall_thickness
-        d[:, 0] = np.sign(x) * _ramp((np.abs(x) - xi) / g.side_wall_thickness)
+        wall = _ramp((np.abs(x) - xi) / g.side_wall_thickness)
+        # the feet move out whole (their clamped undersides keep their size), blended
+        # over the foot height into the wall's ramp above
+        s = _ramp((g.skirt_bottom - y) / g.foot_height)
+        d[:, 0] = np.sign(x) * (wall + (1.0 - wall) * s)
     elif name == "deck_thickness":
         yj = g.deck_height - g.deck_thickness  # deck underside
         up = _ramp((y - g.jacket_bottom) / (yj - g.jacket_bottom))
@@ -259,7 +266,9 @@ class _MorphCF:
             xo = outer_half_width(cfg, bore)
             xi = xo - g.side_wall_thickness
             t = g.side_wall_thickness
-            dx = ramp((x - xi) / t) - ramp((-x - xi) / t)
+            s = ramp((g.skirt_bottom - y) / g.foot_height)
+            wp, wm = ramp((x - xi) / t), ramp((-x - xi) / t)
+            dx = ngs.IfPos(x, wp + (1.0 - wp) * s, -(wm + (1.0 - wm) * s))
             return ngs.CoefficientFunction((dx, zero, zero))
         if name == "deck_thickness":
             yj = g.deck_height - g.deck_thickness

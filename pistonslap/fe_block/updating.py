@@ -62,9 +62,10 @@ def seed_wireframe(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_cyl
     return (np.array(pts), np.array(dirs), names, np.array(ref_pts), np.array(ref_dirs), ref_names)
 
 
-def _onto_model(mb: MorphableBlock, points: np.ndarray) -> np.ndarray:
-    """Test points moved onto the model's outer walls (|x| -> the model's x_outer)."""
-    xo = outer_half_width(mb.config, mb.bore)
+def onto_walls(cfg: BlockConfig, bore: float, points) -> np.ndarray:
+    """Test points (k, 3) m moved onto the model's outer side walls (|x| -> its x_outer):
+    the measured block's walls sit elsewhere when its thicknesses differ."""
+    xo = outer_half_width(cfg, bore)
     p = np.array(points, float)
     p[:, 0] = np.sign(p[:, 0]) * xo
     return p
@@ -197,8 +198,8 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
     check_range("min_mac", min_mac, 0.0, 1.0)
     check_positive("max_iter", max_iter)
     t0 = time.perf_counter()
-    rows_out = mb.dof_rows(_onto_model(mb, frf.response_points), frf.response_dirs)
-    rows_in = mb.dof_rows(_onto_model(mb, frf.reference_points), frf.reference_dirs)
+    rows_out = mb.dof_rows(onto_walls(mb.config, mb.bore, frf.response_points), frf.response_dirs)
+    rows_in = mb.dof_rows(onto_walls(mb.config, mb.bore, frf.reference_points), frf.reference_dirs)
     if n_modes is None:
         n_modes = int(max(12, 1.6 * len(test) + 6))
     p0 = mb.p0.copy()
