@@ -1,7 +1,7 @@
 """Benchmark of the flexible block: build/cache times, per-cycle cost coupled to the
 engine (two-way) beside the rigid-block engine, mesh convergence, interface effect.
 
-    python benchmarks/bench_fe_block.py [--block 3sfe] [--repeats 2] [--skip-convergence]
+    python benchmarks/bench_fe_block.py [--block 3sfe_coarse] [--repeats 2] [--skip-convergence]
 
 Prints medians; the machine is shared, so timings are noisy.
 """
@@ -154,7 +154,8 @@ def interface_effect(radii=(0.005, 0.008, 0.012)):
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--block", default="3sfe")
+    ap.add_argument("--block", default="3sfe_coarse",
+                    help="block YAML (3sfe, the seed-like fine mesh, takes ~15+ min to build once)")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--skip-convergence", action="store_true")
     args = ap.parse_args(argv)

@@ -137,7 +137,7 @@ def _atomic_bytes(path: Path, data: bytes) -> None:
 def write_json(path, obj) -> Path:
     """JSON (numpy-safe), written atomically."""
     path = Path(path)
-    _atomic_bytes(path, json.dumps(_plain(obj), indent=1, allow_nan=True).encode())
+    _atomic_bytes(path, json.dumps(_plain(obj), indent=1, allow_nan=False).encode())
     return path
 
 
@@ -149,7 +149,9 @@ def _plain(v):
     if isinstance(v, np.ndarray):
         return [_plain(x) for x in v.tolist()]
     if isinstance(v, np.generic):
-        return v.item()
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None  # strict JSON (browsers' JSON.parse refuses NaN)
     if isinstance(v, Path):
         return str(v)
     return v

@@ -84,7 +84,9 @@ def job(tmp_path_factory):
 
 def test_results_and_report(job):
     work, res, sim = job
-    rj = json.loads((work / "report" / "results.json").read_text())
+    def no_nan(c):
+        raise AssertionError(f"results.json is not strict JSON ({c})")
+    rj = json.loads((work / "report" / "results.json").read_text(), parse_constant=no_nan)
     for k in ("detection", "localization", "severity", "targets", "cases", "seed", "timings_s",
               "figures", "training", "variation", "notes", "simulation"):
         assert k in rj, k

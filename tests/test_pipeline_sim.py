@@ -1,8 +1,9 @@
 """The main job on real Exudyn simulations with the flexible block (slow: minutes to hours).
 
-Marked slow: on the shared 2-core machine one 2-cycle case with the coarse
-test block took 70-180 s (see the final report / benchmarks/bench_pipeline.py),
-far over the default suite's budget. The fast path is tests/test_pipeline_run.py.
+Marked slow: on the shared, loaded 2-core machine one 4-cycle case at 2000 rpm
+with the coarse test block took 330-630 s per worker (benchmarks/bench_pipeline.py
+measures it), far over the default suite's budget; the 12 cases below take
+about 40 min there. The fast path is tests/test_pipeline_run.py.
 
 The tiny design: 2000 rpm / 80 N m only; training = healthy, slap in cylinders
 1 and 3 at 3x and 6x, a cylinder-2 misfire (6 simulations); rig = 4 test

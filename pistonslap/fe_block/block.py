@@ -12,6 +12,14 @@ Patch markers are ``MarkerNodePosition`` on the patch nodes: a connector
 there applies its force straight into the block's equations and reads the
 patch's displaced position back (two-way coupling). No floating frame, no
 per-step matrix updates; the Jacobian is the constant K and D.
+
+Measured cost (4 cylinders, 2000 rpm, 3sfe_coarse: 204 block coordinates,
+CPU s per engine cycle on a loaded 2-core machine; see
+``benchmarks/bench_fe_block.py``): 38 with the engine's EXUdense solver, 10.8
+with EigenDense, 4.6 with modes to 8 kHz and no correction vectors (118
+coordinates); rigid block with the same connectors 0.9. The flexible wall
+also raises the engine's Jacobian updates about 5x (171 vs 33 per 620 steps).
+The 1.5 s target is not met.
 """
 from __future__ import annotations
 

@@ -1,14 +1,19 @@
 """Experimental modal analysis of measured FRFs (poles by LSCF, constants by LSFD).
 
 Uses sdypy-EMA for the LSCF pole estimates over increasing model order and
-for LSFD modal constants; the pole choice (which sdypy-EMA leaves to a GUI
-or to approximate frequencies) is automatic here: poles that stay put from
-one model order to the next (frequency within ``f_tol``, damping within
-``xi_tol``) are "stable"; stable poles are clustered in frequency and a
-cluster seen at ``min_fraction`` of the orders is a physical mode.
+for the final pole choice near given frequencies. Which poles are physical
+(sdypy-EMA leaves that to a GUI) is decided automatically: poles that stay
+put from one model order to the next (frequency within ``f_tol``, damping
+within ``xi_tol``) are "stable"; stable poles are clustered in frequency and
+a cluster seen at ``min_fraction`` of the orders is a mode. Modal constants
+come from our own real-valued LSFD (:func:`lsfd_real`): sdypy-EMA's LSFD,
+with no poles outside the band, gave residue patterns with MAC 0.4-0.85
+against the known modes of a synthetic block where this gives >= 0.93.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import warnings
 from dataclasses import dataclass
 
@@ -115,7 +120,7 @@ def identify_modes(frf: FRFSet, f_lo: float, f_hi: float, *, max_order: int | No
                           "(none found: too noisy, too few lines, or no resonances there)")
     approx = [float(np.median(g[:, 0])) for g in groups]
     counts = np.array([len(np.unique(g[:, 2])) for g in groups])
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):  # its progress bar
         warnings.simplefilter("ignore")
         model.select_closest_poles(approx, f_window=max(4.0, 0.004 * f_hi))
     fn = np.asarray(model.nat_freq, float)

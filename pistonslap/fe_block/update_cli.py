@@ -62,6 +62,12 @@ def run_update(block, frf_files, out, *, engine=None, parameters=("side_wall_thi
 
     if not (0 < band_hz[0] < band_hz[1]):
         raise ConfigError("band", list(band_hz), "0 < F1 < F2")
+    from .morph import MORPH_PARAMETERS
+
+    params = tuple(s.strip() for s in (parameters.split(",") if isinstance(parameters, str) else parameters))
+    for name in params:  # fail before the slow steps
+        if name not in MORPH_PARAMETERS:
+            raise ConfigError("parameters", name, "one of " + ", ".join(MORPH_PARAMETERS))
     cfg = load_block_config(block)
     eng = load_engine(engine)
     frf = merge_references([read_frf_set(f) for f in frf_files])
@@ -73,7 +79,6 @@ def run_update(block, frf_files, out, *, engine=None, parameters=("side_wall_thi
     log(f"identified {len(test)} modes in {band_hz[0]:.0f}-{band_hz[1]:.0f} Hz ({t1 - t0:.1f} s)")
     mesh = replace(cfg.mesh, maxh=maxh, maxh_bore=maxh, grading=grading)
     ucfg = replace(cfg, mesh=mesh)
-    params = tuple(s.strip() for s in (parameters.split(",") if isinstance(parameters, str) else parameters))
     import numpy as np
 
     pts = onto_walls(ucfg, eng.bore, np.vstack([frf.response_points, frf.reference_points]))

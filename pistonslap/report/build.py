@@ -175,7 +175,8 @@ def write_report(ctx: dict, out) -> dict:
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
         "timings_s": ctx["timings_s"], "figures": made, "notes": NOTES,
     }
-    (out / "index.html").write_text(_html(results))
+    from ..pipeline import _atomic_bytes
+    _atomic_bytes(out / "index.html", _html(results).encode())
     return results
 
 

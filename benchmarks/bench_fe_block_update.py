@@ -1,0 +1,90 @@
+"""Benchmark of block model updating (run: ``python benchmarks/bench_fe_block_update.py [--quick]``).
+
+1. Cost of one trial geometry: morphed re-assembly of the fixed mesh vs
+   re-meshing + Exudyn FEM import at the same thicknesses (medians, ratio).
+2. The issue's proof: a 4-cylinder block with hidden side-wall and deck
+   thicknesses, seed 10-DOF wireframe, 2 % FRF noise, UFF-58 in, report out;
+   prints the recovered thicknesses and the correlation against the issue's
+   criteria. ``--quick`` runs the proof on a 2-cylinder block instead.
+"""
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from dataclasses import replace
+
+import numpy as np
+
+
+def _median_time(fn, n):
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def bench_trial_geometry(n_cyl=2):
+    import exudyn.FEM as efem
+
+    from pistonslap.fe_block.config import BlockConfig, BlockMesh
+    from pistonslap.fe_block.geometry import mesh_block
+    from pistonslap.fe_block.morph import MorphableBlock
+
+    cfg = BlockConfig(mesh=BlockMesh(maxh=0.05, maxh_bore=0.05, maxh_sensor=0.012, grading=0.8),
+                      accelerometers=())
+    mb = MorphableBlock(cfg, 0.086, 0.096, n_cyl)
+    rng = np.random.default_rng(0)
+
+    def morph():
+        mb._cache.clear()
+        mb.matrices(mb.p0 * (1 + 0.1 * rng.uniform(-1, 1, 2)))
+
+    def remesh():
+        p = mb.p0 * (1 + 0.1 * rng.uniform(-1, 1, 2))
+        c = replace(cfg, geometry=replace(cfg.geometry, side_wall_thickness=p[0], deck_thickness=p[1]))
+        fem = efem.FEMinterface()
+        fem.ImportMeshFromNGsolve(mesh_block(c, 0.086, 0.096, n_cyl), density=7200.0,
+                                  youngsModulus=1.15e11, poissonsRatio=0.26, meshOrder=2)
+
+    t_m = _median_time(morph, 3)
+    t_r = _median_time(remesh, 3)
+    t_e = _median_time(lambda: mb.modes(mb.p0, 30), 2)
+    print(f"[trial geometry, {n_cyl}-cyl block, {len(mb.free_dofs)} DOFs] median of repeats:")
+    print(f"  morphed re-assembly   {t_m:6.2f} s")
+    print(f"  re-mesh + FEM import  {t_r:6.2f} s   (ratio re-mesh/morph {t_r / t_m:.1f}x)")
+    print(f"  30 modes (eigsh)      {t_e:6.2f} s   (eigen-solve dominates an evaluation)")
+
+
+def bench_proof(n_cyl):
+    from pistonslap.fe_block.update_proof import run_proof
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        d = run_proof(tmp, n_cylinders=n_cyl, n_modes_truth=70 if n_cyl == 4 else 45,
+                      log=lambda s: print("  " + s))
+        wall = time.perf_counter() - t0
+    print(f"[proof, {n_cyl}-cyl block] wall {wall:.0f} s (simulate {d['simulate_s']:.0f} s, "
+          f"identify {d['identify_s']:.1f} s, fit {d['seconds']:.0f} s, {len(d['history']) - 1} iterations)")
+    for n, h, s, f, e in zip(d["parameters"], d["hidden"].values(), d["p_start"], d["p_final"],
+                             d["errors_pct"].values()):
+        print(f"  {n:22s} start {1e3 * s:.3f} mm  hidden {1e3 * h:.3f} mm  fitted {1e3 * f:.3f} mm  "
+              f"error {e:+.2f} %")
+    for tag in ("before", "after"):
+        a = d[tag]
+        print(f"  {tag:6s}: {a['n_pairs']} pairs, {a['n_unpaired_test']} unpaired test / "
+              f"{a['n_unpaired_fe']} unpaired FE modes in band, mean |df| {a['mean_abs_df_pct']:.2f} %, "
+              f"max |df| {a['max_abs_df_pct']:.2f} %, min MAC {a['min_mac']:.3f}")
+    print("  pairs after: " + "; ".join(f"{p['f_test']:.0f}/{p['f_fe']:.0f} Hz MAC {p['mac']:.2f}"
+                                      for p in d["after"]["pairs"]))
+    for k, v in d["criteria"].items():
+        print(f"  criterion {k:32s} {'PASS' if v else 'FAIL'}")
+
+
+if __name__ == "__main__":
+    quick = "--quick" in sys.argv
+    print("machine: 2 shared cores, loaded by other sessions; times are noisy")
+    bench_trial_geometry()
+    bench_proof(2 if quick else 4)

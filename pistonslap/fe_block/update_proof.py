@@ -1,0 +1,51 @@
+"""The issue's updating proof on synthetic "measured" FRFs (used by the slow test and the benchmark).
+
+A block with hidden thicknesses is meshed on its own (not morphed), its
+FRFs on the seed's 10-DOF wireframe (to 6400 Hz, 2 Hz lines) get modal
+damping and noise and are written to a UFF-58 file; ``update-block``'s code
+path (:func:`.update_cli.run_update`) then starts from the block YAML's
+thicknesses and never sees the hidden ones.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from .config import load_block_config
+from .frf_set import write_frf_set
+from .updating import simulate_measured_frf
+
+#: hidden thicknesses of the proof (m); the 3sfe YAML starts at 6 mm side wall and 12 mm deck
+HIDDEN = {"side_wall_thickness": 0.00655, "deck_thickness": 0.0110}
+
+
+def run_proof(out_dir, *, block="3sfe", hidden=None, n_cylinders=4, maxh=0.05, grading=0.8,
+              noise=0.02, seed=1, n_modes_truth=70, log=print) -> dict:
+    """Returns the update report's JSON plus ``hidden``, ``errors_pct`` and ``criteria``."""
+    from ..engine_model.engine import load_engine
+    from .update_cli import run_update
+
+    hidden = dict(HIDDEN if hidden is None else hidden)
+    out_dir = Path(out_dir)
+    cfg = load_block_config(block)
+    eng = load_engine(None)
+    truth = replace(cfg, geometry=replace(cfg.geometry, **hidden),
+                    mesh=replace(cfg.mesh, maxh=maxh, maxh_bore=maxh, grading=grading))
+    t0 = time.perf_counter()
+    frf = simulate_measured_frf(truth, eng.bore, eng.cylinder_spacing, n_cylinders, n_modes=n_modes_truth,
+                                noise=noise, seed=seed)
+    path = write_frf_set(out_dir / "measured.uff", frf)
+    t_sim = time.perf_counter() - t0
+    log(f"measured FRFs simulated ({frf.n_out}x{frf.n_in}, {t_sim:.0f} s) -> {path}")
+    data = run_update(block, [path], out_dir / "report", parameters=",".join(hidden), maxh=maxh,
+                      grading=grading, n_cylinders=n_cylinders, log=log)
+    err = {n: 100 * (v / hidden[n] - 1) for n, v in zip(data["parameters"], data["p_final"])}
+    a = data["after"]
+    crit = {"thickness within 2 %": all(abs(e) <= 2.0 for e in err.values()),
+            "every test mode in band paired": a["n_unpaired_test"] == 0,
+            "min MAC >= 0.9": a["min_mac"] >= 0.9,
+            "mean |df| <= 2 %": a["mean_abs_df_pct"] <= 2.0,
+            "max |df| <= 5 %": a["max_abs_df_pct"] <= 5.0}
+    data.update(hidden=hidden, errors_pct=err, criteria=crit, simulate_s=t_sim)
+    return data
