@@ -50,7 +50,7 @@ def test_update_block_recovers_side_wall(one_cylinder_case):
     tmp, start, frf_path = one_cylinder_case
     out = tmp / "report"
     data = run_update(_block_yaml(tmp, start), [frf_path], out, parameters="side_wall_thickness",
-                      maxh=MESH.maxh, grading=MESH.grading, n_cylinders=1, max_iter=4,
+                      maxh=MESH.maxh, grading=MESH.grading, n_cylinders=1, max_iter=3,
                       log=lambda s: None)
     t_fit = data["p_final"][0]
     assert abs(t_fit / 0.00672 - 1) < 0.02, t_fit

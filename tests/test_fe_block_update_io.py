@@ -12,8 +12,11 @@ def _frf_set(n_out=3, n_in=2, seed=0):
     f = np.linspace(0.0, 500.0, 64)
     H = rng.standard_normal((64, n_out, n_in)) + 1j * rng.standard_normal((64, n_out, n_in))
     dirs = [[1, 0, 0], [-1, 0, 0], [0, 0, 1]][:n_out]
-    return FRFSet(f, H, rng.random((n_out, 3)), dirs, rng.random((n_in, 3)), [[1, 0, 0], [0, -1, 0]][:n_in],
-                  description="unit test")
+    # long names (UFF entity fields hold 10 characters) and a reference at a response point
+    pts = rng.random((n_out, 3))
+    return FRFSet(f, H, pts, dirs, np.vstack([pts[-1:], rng.random((1, 3))])[:n_in],
+                  [[-1, 0, 0], [0, -1, 0]][:n_in], [f"cylinder_{k}_response_point" for k in range(n_out)],
+                  ["shaker_at_drive_point", "second_shaker"][:n_in], description="unit test")
 
 
 @pytest.mark.parametrize("suffix", [".h5", ".uff"])

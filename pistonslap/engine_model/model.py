@@ -79,6 +79,9 @@ class ModelOptions:
         (a Jacobian update is forced when an iteration contracts the residual
         less than ``newton_contractivity``; see the benchmark for the costs)
     spectral_radius : generalized-alpha spectral radius
+    linear_solver : "auto" (EXUdense for the small rigid-block system, EigenDense
+        once a flexible block adds its dense reduced matrices: measured 3.7x
+        faster there), "EXUdense", "EigenDense" or "EigenSparse"
     """
     force_law: str = "symbolic"
     secondary_motion: bool = True
@@ -89,8 +92,10 @@ class ModelOptions:
     newton_relative_tolerance: float = 1e-5
     newton_contractivity: float = 0.02
     spectral_radius: float = 0.9
+    linear_solver: str = "auto"
 
     def __post_init__(self):
+        check_choice("linear_solver", self.linear_solver, ("auto", "EXUdense", "EigenDense", "EigenSparse"))
         check_choice("force_law", self.force_law, ("symbolic", "python"))
         check_choice("rod", self.rod, ("real", "lumped"))
         if self.speed_mode is not None:
@@ -402,6 +407,12 @@ class CrankTrainModel:
             return True
         mbs.SetPreStepUserFunction(pre_step)
 
+    def _linear_solver(self) -> str:
+        if self.options.linear_solver != "auto":
+            return self.options.linear_solver
+        flexible = getattr(self.handles, "n_boundary", 0) > 0
+        return "EigenDense" if flexible else "EXUdense"
+
     # -- running --------------------------------------------------------------
     def run(self, end_time_s: float, accel_period_s: float | None = None, progress=None) -> RawResult:
         """Integrate from t = 0 (cylinder-1 firing TDC) to ``end_time_s``."""
@@ -429,7 +440,7 @@ class CrankTrainModel:
         ss.solution.sensors.writePeriod = h
         ss.show.computationTime = False
         ss.show.statistics = False
-        ss.linearSolver.solverType = exu.LinearSolverType.EXUdense
+        ss.linearSolver.solverType = getattr(exu.LinearSolverType, self._linear_solver())
         t0, c0 = time.perf_counter(), time.process_time()
         ok = exu.SolveDynamic(mbs, ss, storeSolver=True)
         wall = time.perf_counter() - t0

@@ -126,7 +126,8 @@ class FlexibleBlock:
                 pass  # unreadable cache entry: rebuild and overwrite
         full = self.full_model()
         t1 = time.perf_counter()
-        rm = craig_bampton(full, self.config.reduction.cutoff_hz, self.config.reduction.max_modes)
+        red = self.config.reduction
+        rm = craig_bampton(full, red.cutoff_hz, red.max_modes, correction=red.correction_vectors)
         rm.info.update(mesh_s=full.mesh_seconds, assemble_s=full.assemble_seconds,
                        n_nodes=full.n_nodes, patch_nodes=full.patch_node_counts.tolist())
         t2 = time.perf_counter()

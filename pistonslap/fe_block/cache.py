@@ -34,6 +34,8 @@ def cache_key(cfg: BlockConfig, layout: dict) -> str:
     payload = {k: m[k] for k in ("geometry", "mesh", "material", "reduction", "accelerometers")}
     if payload["reduction"].get("patch_ties") == "xyz":  # the original treatment: keys stay as before
         payload["reduction"] = {k: v for k, v in payload["reduction"].items() if k != "patch_ties"}
+    if payload["reduction"].get("correction_vectors", True):  # the default: keys stay as before
+        payload["reduction"] = {k: v for k, v in payload["reduction"].items() if k != "correction_vectors"}
     payload["layout"] = {k: [round(float(x), 12) for x in np.atleast_1d(v)] for k, v in sorted(layout.items())}
     payload["version"] = CACHE_VERSION
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]

@@ -89,6 +89,9 @@ class Reduction:
     #: "xyz": patch nodes move rigidly with the patch; "x": they share only the x
     #: (contact-normal) displacement, y/z follow the centre node (stiffens thin walls less)
     patch_ties: str = "xyz"
+    #: one residual (correction) vector per patch DOF on top of the modes; they fix
+    #: FRF valleys near the cutoff but add 3 coordinates per patch (cost per cycle)
+    correction_vectors: bool = True
 
     def __post_init__(self):
         check_choice("patch_ties", self.patch_ties, ("xyz", "x"))

@@ -229,9 +229,10 @@ def write_frf_set_uff(path, frf: FRFSet) -> Path:
             sets.append(pyuff.prepare_58(
                 func_type=4, rsp_node=o + 1, rsp_dir=rsp_dir, ref_node=ref_ids[i], ref_dir=ref_dir,
                 data=frf.H[:, o, i], x=frf.freq_hz,
-                id1=f"{frf.response_names[o]}/{frf.reference_names[i]}",
-                id2=(frf.description or "pistonslap FRF")[:80], rsp_ent_name=frf.response_names[o],
-                ref_ent_name=frf.reference_names[i], abscissa_spacing=0,
+                # entity names are fixed 10-character fields: full names go in id1
+                id1=f"{frf.response_names[o]}|{frf.reference_names[i]}"[:80],
+                id2=(frf.description or "pistonslap FRF")[:80], rsp_ent_name=frf.response_names[o][:10],
+                ref_ent_name=frf.reference_names[i][:10], abscissa_spacing=0,
                 abscissa_spec_data_type=18, ordinate_spec_data_type=12, orddenom_spec_data_type=13))
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.uff")
     os.close(fd)
@@ -285,8 +286,12 @@ def read_frf_set_uff(path) -> FRFSet:
         o = rsp.index((int(s["rsp_node"]), int(s["rsp_dir"])))
         i = ref.index((int(s["ref_node"]), int(s["ref_dir"])))
         H[:, o, i] = np.asarray(s["data"], complex)
-        names_o[o] = str(s.get("rsp_ent_name", "")).strip() or f"{rsp[o][0]}:{rsp[o][1]:+d}"
-        names_i[i] = str(s.get("ref_ent_name", "")).strip() or f"{ref[i][0]}:{ref[i][1]:+d}"
+        id1 = str(s.get("id1", "")).strip().split("|")
+        if len(id1) == 2 and all(id1):  # written by write_frf_set_uff
+            names_o[o], names_i[i] = id1
+        else:
+            names_o[o] = str(s.get("rsp_ent_name", "")).strip() or f"{rsp[o][0]}:{rsp[o][1]:+d}"
+            names_i[i] = str(s.get("ref_ent_name", "")).strip() or f"{ref[i][0]}:{ref[i][1]:+d}"
     if np.isnan(H.real).any():
         raise FRFFileError(f"{path}: incomplete FRF matrix ({len(frfs)} FRFs for "
                            f"{len(rsp)} responses x {len(ref)} references)")

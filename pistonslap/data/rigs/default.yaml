@@ -7,10 +7,10 @@
 name: rig_default
 description: virtual 3S-FE test rig (synthetic stand-in for the seed's measured engine)
 engine: toyota_3sfe
-# The rig's block is the training block (bundled 3sfe) with other wall
+# The rig's block is the training block (bundled 3sfe_sweep) with other wall
 # thicknesses (block_overrides). `pistonslap rig --block NAME` replaces the
 # base block; `--rigid` (or block: null) = rigid bore, no accelerometer.
-block: 3sfe
+block: 3sfe_sweep      # the training block; 3sfe is the seed-like fine mesh
 block_overrides:
   geometry.liner_thickness: 0.0062       # training 0.007 m
   geometry.side_wall_thickness: 0.0068   # training 0.006 m

@@ -12,7 +12,8 @@
 name: paper
 description: seed training design, 72 slap + 28 normal-clearance cases (x4 variations = 288 + 112)
 engine: toyota_3sfe
-block: 3sfe            # the bundled flexible block (pistonslap/data/blocks/3sfe.yaml);
+block: 3sfe_sweep      # the bundled sweep block (pistonslap/data/blocks/3sfe_sweep.yaml: 119 coordinates,
+                       # ~6 CPU s per engine cycle); 3sfe is the seed-like fine mesh (slow);
                        # `sweep --block NAME` replaces it, `sweep --rigid` = rigid bore (no accel)
 operating_points:
   speeds_rpm: [1500, 2000, 3000]

@@ -1,0 +1,44 @@
+# Parametric cast-iron block for the Toyota 3S-FE layout (bore/spacing come from the engine).
+# Thicknesses are estimates [E] for a thin-wall iron block; update them with
+# `pistonslap update-block` against measured FRFs.
+name: 3sfe_sweep
+description: "3sfe block for sweeps: coarse mesh, modes to 8 kHz, x-only patch ties, no correction vectors (fewest coordinates that keep the 400-3200 Hz band and the patch compliance)"
+geometry:
+  liner_thickness: 0.007
+  jacket_width: 0.008
+  side_wall_thickness: 0.006
+  deck_thickness: 0.012
+  floor_thickness: 0.010
+  bulkhead_thickness: 0.018
+  end_wall: 0.004
+  deck_height: 0.218
+  jacket_bottom: 0.120
+  skirt_bottom: -0.035
+  liner_extension: 0.025
+  bearing_radius: 0.032
+  foot_size: 0.04
+  foot_height: 0.015
+mesh:
+  maxh: 0.05
+  maxh_bore: 0.02
+  maxh_sensor: 0.02
+  order: 2
+  grading: 0.6
+material:
+  youngs_modulus: 1.15e+11
+  poissons_ratio: 0.26
+  density: 7200.0
+reduction:
+  cutoff_hz: 8000.0     # the issue asks >= 8 kHz; the diagnostic band ends at 3.2 kHz
+  patch_ties: x         # stiffens the thin bore walls less than xyz ties
+  correction_vectors: false  # constraint modes already give the exact static patch compliance
+  patch_radius: 0.008
+  max_modes: 400
+damping:
+  model: modal
+  zeta: 0.015
+  band_hz: [400.0, 6400.0]
+accelerometers:
+  - name: accel        # seed Fig. 2: cylinder 1, major thrust side, outer wall
+    position: [0.064, 0.17, 0.0]
+    axis: [1.0, 0.0, 0.0]
