@@ -63,9 +63,10 @@ class RunConfig:
     study: str = "paper"
     rig: str = "default"
     #: block YAML name/path for training and rig (the rig applies its own
-    #: ``block_overrides``); default the bundled coarse 3S-FE block (made for
-    #: sweeps); "default" = the built-in BlockConfig defaults
-    block: str = "3sfe_coarse"
+    #: ``block_overrides``); default the bundled sweep block ``3sfe_sweep``
+    #: (coarse mesh, modes to 8 kHz, 119 coordinates: ~6 CPU s per engine cycle
+    #: against ~13 for ``3sfe_coarse``); "default" = the built-in BlockConfig defaults
+    block: str = "3sfe_sweep"
     #: engine cycles recorded per case (after warm-up). 4 is the least that works on
     #: simulations: a simulated record starts on the cylinder-1 firing pulse, whose
     #: edge the tacho detector cannot see, so the first complete firing-anchored

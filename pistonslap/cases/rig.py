@@ -56,7 +56,7 @@ class MeasurementChain:
     anti_alias_cutoff_hz: float = 10000.0  #: Hz, -3 dB corner of the DAQ's low-pass
     anti_alias_order: int = 6           #: Butterworth order of that low-pass
     adc_bits: int = 24
-    accel_range: float = 500.0          #: m/s^2, full scale of the accelerometer input
+    accel_range: float = 50000.0        #: m/s^2, full scale of the accelerometer input (clips beyond)
     tacho_jitter_s: float = 2.0e-5      #: s, rms timing jitter of the once-per-rev pulse
     tacho_pulse_deg: float = 6.0        #: deg of crank rotation the probe's tooth pulse lasts
     tacho_amplitude_V: float = 5.0      #: V, probe pulse height

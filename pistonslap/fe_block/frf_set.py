@@ -1,8 +1,5 @@
 """Multi-reference FRF sets for model updating, and their files.
 
-(:mod:`.frf_io` holds the block helper's single-reference readers; this
-module is the multi-reference container the updating chain uses.)
-
 :class:`FRFSet` holds accelerance FRFs ``H[f, o, i]`` (m/s^2/N) of ``n_out``
 response DOFs to ``n_in`` reference (force) DOFs, with each DOF's point
 (m, global engine frame, see :mod:`.interface`) and measuring direction.

@@ -188,12 +188,15 @@ class UpdateResult:
 
 def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_hz=(400.0, 4000.0),
                  n_modes: int | None = None, max_iter: int = 12, min_mac: float = 0.6,
-                 step_tol: float = 2e-4, max_step: float = 0.15, verbose=None) -> UpdateResult:
+                 fit_mac: float = 0.8, robust_scale: float = 0.005, step_tol: float = 2e-4,
+                 max_step: float = 0.15, verbose=None) -> UpdateResult:
     """Fit ``mb.parameters`` so the paired FE frequencies match the test frequencies.
 
-    Residuals: ``(f_FE / f_test - 1)`` of test modes in ``band_hz`` paired with
-    MAC >= ``min_mac`` (re-paired at every iterate). Levenberg-Marquardt in
-    parameters relative to the start; steps limited to ``max_step`` (relative).
+    Pairs: test modes in ``band_hz`` with MAC >= ``min_mac`` (re-paired at every
+    iterate). Residuals: ``f_FE / f_test - 1`` of the pairs with MAC >=
+    ``fit_mac``, under a soft-L1 loss of scale ``robust_scale`` (IRLS weights).
+    Levenberg-Marquardt in parameters relative to the start; steps limited to
+    ``max_step`` (relative).
     """
     check_range("min_mac", min_mac, 0.0, 1.0)
     check_positive("max_iter", max_iter)
@@ -211,25 +214,36 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
         cor = correlate(test, fe, band_hz, min_mac=min_mac)
         return fe, cor
 
-    def residuals(fe, cor, p):
-        r = np.array([pp["f_fe"] / pp["f_test"] - 1 for pp in cor.pairs])
-        return r
+    def fit_pairs(cor):
+        return [pp for pp in cor.pairs if pp["mac"] >= fit_mac]
+
+    def residuals(cor):
+        return np.array([pp["f_fe"] / pp["f_test"] - 1 for pp in fit_pairs(cor)])
+
+    def robust_cost(r):
+        # soft-L1: quadratic below ``robust_scale``, linear above, so one mis-paired or
+        # mesh-biased mode cannot drag the thicknesses
+        c = robust_scale
+        return float(np.sum(2 * c * c * (np.sqrt(1 + (r / c) ** 2) - 1)))
 
     p = p0.copy()
     fe, cor = evaluate(p)
     fe_before, cor_before = fe, cor
-    r = residuals(fe, cor, p)
-    cost = float(r @ r)
+    r = residuals(cor)
+    cost = robust_cost(r)
     lam = 1e-3
     history = [dict(iter=0, p=p.tolist(), cost=cost, **cor.summary())]
     for it in range(1, max_iter + 1):
-        if not cor.pairs:
+        pairs = fit_pairs(cor)
+        if not pairs:
             raise ConfigError("FRF", "no test mode pairs with an FE mode",
-                              f"MAC >= {min_mac} for some mode in {band_hz} Hz")
+                              f"MAC >= {fit_mac} for some mode in {band_hz} Hz")
         S = mb.frequency_sensitivity(p, fe.modal)  # (m, k) Hz/m
-        J = np.array([S[pp["fe"]] / pp["f_test"] for pp in cor.pairs]) * p0[None, :]  # per relative change
-        g = J.T @ r
-        A = J.T @ J
+        J = np.array([S[pp["fe"]] / pp["f_test"] for pp in pairs]) * p0[None, :]  # per relative change
+        w = 1.0 / np.sqrt(np.sqrt(1 + (r / robust_scale) ** 2))  # IRLS weights of the soft-L1 loss
+        Jw, rw = J * w[:, None], r * w
+        g = Jw.T @ rw
+        A = Jw.T @ Jw
         accepted = False
         for _ in range(6):
             step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
@@ -237,10 +251,10 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
                 step *= max_step / np.max(np.abs(step))
             p_new = p + step * p0
             fe_n, cor_n = evaluate(p_new)
-            r_n = residuals(fe_n, cor_n, p_new)
-            # compare on the same number of pairs: unpaired modes count as a 10% miss
-            miss = len(cor.pairs) - len(cor_n.pairs)
-            cost_n = float(r_n @ r_n) + max(miss, 0) * 0.01
+            r_n = residuals(cor_n)
+            # compare on the same number of pairs: a pair lost counts as a 1 % miss
+            miss = len(pairs) - len(fit_pairs(cor_n))
+            cost_n = robust_cost(r_n) + max(miss, 0) * robust_cost(np.array([0.01]))
             if cost_n < cost:
                 accepted = True
                 break

@@ -33,7 +33,7 @@ chain:
   anti_alias_cutoff_hz: 10000.0
   anti_alias_order: 6
   adc_bits: 24
-  accel_range: 500.0
+  accel_range: 50000.0   # m/s^2 full scale (~5000 g, a high-range IEPE shock sensor): the simulated block peaks reach ~1.7e4 m/s^2 and must not clip
   tacho_jitter_s: 2.0e-5
   tacho_pulse_deg: 6.0
   tacho_amplitude_V: 5.0
