@@ -271,8 +271,9 @@ def _write_tree(g, tree: Mapping[str, Any]) -> None:
             _write_tree(g.create_group(k), v)
         elif isinstance(v, np.ndarray) and v.size > 16:
             g.create_dataset(k, data=v)
-        elif v is None:
+        elif v is None:  # JSON null, flagged so that the string "null" stays a string
             g.attrs[k] = "null"
+            g.attrs[k + "__json"] = True
         elif isinstance(v, (list, tuple, dict)) or isinstance(v, np.ndarray):
             g.attrs[k] = json.dumps(np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
             g.attrs[k + "__json"] = True
@@ -288,8 +289,7 @@ def _read_tree(g) -> dict:
         if g.attrs.get(k + "__json", False):
             out[k] = json.loads(_attr_str(v))
         elif isinstance(v, (bytes, str)):
-            s = _attr_str(v)
-            out[k] = None if s == "null" else s
+            out[k] = _attr_str(v)
         elif isinstance(v, np.generic):
             out[k] = v.item()
         else:

@@ -12,7 +12,7 @@ def _rec(**kw):
              "pressure_1": Channel(np.full(2560, 1e5), 25600.0, "Pa", "pressure", cylinder=1)}
     args = dict(speed_rpm=2000.0, load_Nm=80.0, engine="toyota_3sfe", source="simulation",
                 channels=chans, truth={"clearance_m": [1.5e-4, 5e-5, 5e-5, 5e-5], "seed": 3,
-                                       "physics": {"pin_offset": 0.0, "note": None}})
+                                       "physics": {"pin_offset": 0.0, "note": None, "label": "null"}})
     args.update(kw)
     return Recording(**args)
 
@@ -28,7 +28,7 @@ def test_round_trip_and_truth_is_never_read_by_read(tmp_path):
     assert (q.speed_rpm, q.load_Nm, q.engine, q.source) == (2000.0, 80.0, "toyota_3sfe", "simulation")
     t = read_truth(p)
     assert t["clearance_m"][0] == pytest.approx(1.5e-4) and t["seed"] == 3
-    assert t["physics"] == {"pin_offset": 0.0, "note": None}
+    assert t["physics"] == {"pin_offset": 0.0, "note": None, "label": "null"}
     with h5py.File(p) as f:
         assert f.attrs["format"] == "pistonslap.recording" and f.attrs["format_version"] == 1
         assert f["channels/accel"].attrs["unit"] == "m/s^2"
