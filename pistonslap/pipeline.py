@@ -27,10 +27,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,18 +120,7 @@ def _say(msg: str) -> None:
     print(f"pistonslap run: {msg}", file=sys.stderr, flush=True)
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
+from .atomic import atomic_write_bytes as _atomic_bytes
 
 def write_json(path, obj) -> Path:
     """JSON (numpy-safe), written atomically."""

@@ -7,8 +7,6 @@ Registered by ``register(subparsers)`` (called from the engine model's CLI).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -32,18 +30,7 @@ def _engine(args):
     return eng.with_overrides(overrides) if overrides else eng
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
+from ..atomic import atomic_write_text as _atomic_write_text
 
 def _common(p):
     p.add_argument("--engine", default=None, help="engine YAML file or bundled name (default: toyota_3sfe)")

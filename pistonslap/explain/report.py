@@ -25,18 +25,7 @@ import numpy as np
 __all__ = ["write_report"]
 
 
-def _atomic_write(path: Path, text: str):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
+from ..atomic import atomic_write_text as _atomic_write
 
 def _savefig(fig, path: Path):
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -9,8 +9,6 @@ line with exit code 2.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from ..config import ConfigError
@@ -44,18 +42,7 @@ def register(subparsers) -> None:
     k.set_defaults(func=_kurtogram)
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
+from ..atomic import atomic_write_text as _write_text_atomic
 
 def _features(args) -> int:
     from ..recording import Recording

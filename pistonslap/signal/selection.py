@@ -16,13 +16,12 @@ harmonic k by ``k * 360 / n_cylinders`` deg, a whole turn for those.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_write_text
 from ..config import ConfigError
 from ._checks import SignalError, check_int
 
@@ -31,19 +30,7 @@ __all__ = ["AmplitudeSelection", "PhaseSelection", "select_amplitude_features",
 
 
 def _atomic_write_json(path, obj) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
+    return atomic_write_text(path, json.dumps(obj, indent=2))
 
 def _plain(v):
     if isinstance(v, np.ndarray):
