@@ -207,15 +207,23 @@ def _spawn_workers_of(pid):
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the worker process")
 def test_a_worker_that_dies_is_replaced_and_its_case_rerun(tmp_path):
     import threading
-    study = load_study(_study(tmp_path, OK_STATES[:1]))
+    # 8 cycles: long enough that the kill lands mid-case even on an idle machine
+    long_study = tmp_path / "long.yaml"
+    long_study.write_text(TINY.replace("cycles: 1,", "cycles: 8,").format(states=OK_STATES[0]))
+    study = load_study(long_study)
     killed = []
+    earlier = set(_spawn_workers_of(os.getpid()))   # workers of earlier tests' pools, still exiting
 
     def killer():
         t0 = time.time()
         while time.time() - t0 < 60 and not killed:
-            for w in _spawn_workers_of(os.getpid()):
+            for w in set(_spawn_workers_of(os.getpid())) - earlier:
                 time.sleep(1.0)               # let it start the case
-                os.kill(w, signal.SIGKILL)    # a real crash of the worker process
+                try:
+                    os.kill(w, signal.SIGKILL)    # a real crash of the worker process
+                except ProcessLookupError:
+                    earlier.add(w)            # gone already: look for the next one
+                    continue
                 killed.append(w)
                 break
             time.sleep(0.1)
