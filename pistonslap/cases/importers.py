@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import csv
 import io
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..config import (ConfigError, PistonslapError, check_choice, check_positive, check_range,
                       from_mapping, load_yaml)
 from ..recording import QUANTITIES, Channel, Recording
@@ -313,8 +313,6 @@ def write_wav(path: str | Path, rec: Recording, names: list[str], full_scale: di
 
     For round-trip tests and for handing recordings to audio tools.
     """
-    import os
-    import tempfile
     from scipy.io import wavfile
     fs = {rec[n].fs for n in names}
     if len(fs) != 1:
@@ -322,15 +320,8 @@ def write_wav(path: str | Path, rec: Recording, names: list[str], full_scale: di
     n = min(rec[nm].data.size for nm in names)
     data = np.stack([rec[nm].data[:n] / full_scale[nm] for nm in names], axis=1).astype(np.float32)
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         wavfile.write(tmp, int(round(fs.pop())), data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

@@ -77,17 +77,23 @@ def pair_modes(f_a, phi_a, f_b, phi_b, min_mac: float = 0.0):
     MAC is below ``min_mac`` stay unpaired.
     """
     m = mac(phi_a, phi_b)
+    return sorted((i, j, float(m[i, j])) for i, j in greedy_pairs(m, min_mac))
+
+
+def greedy_pairs(score: np.ndarray, min_score: float) -> list[tuple[int, int]]:
+    """One-to-one pairs (i, j) of ``score`` (n_a, n_b), best score first, each row and
+    column used once; stops at the first score below ``min_score``."""
     pairs, used_a, used_b = [], set(), set()
-    for flat in np.argsort(-m, axis=None):
-        i, j = np.unravel_index(flat, m.shape)
-        if m[i, j] < min_mac:
+    for flat in np.argsort(-score, axis=None):
+        i, j = (int(k) for k in np.unravel_index(flat, score.shape))
+        if score[i, j] < min_score:
             break
         if i in used_a or j in used_b:
             continue
-        pairs.append((int(i), int(j), float(m[i, j])))
+        pairs.append((i, j))
         used_a.add(i)
         used_b.add(j)
-    return sorted(pairs)
+    return pairs
 
 
 def full_modes(full: FullModel, n_modes: int):

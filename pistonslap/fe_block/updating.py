@@ -20,7 +20,7 @@ import numpy as np
 
 from ..config import ConfigError, check_positive, check_range
 from .config import BlockConfig
-from .frf import mac
+from .frf import greedy_pairs, mac
 from .frf_set import FRFSet
 from .geometry import block_extent_z, outer_half_width
 from .modal_id import ModalEstimate
@@ -148,19 +148,13 @@ def correlate(test: ModalEstimate, fe: FEModes, band_hz=(400.0, 4000.0), *, min_
     ok = np.abs(ff[None, :] / ft[:, None] - 1.0) <= max_df
     in_band = (ft >= band_hz[0]) & (ft <= band_hz[1])
     score = np.where(ok & in_band[:, None], M, -1.0)
-    pairs, used_t, used_f = [], set(), set()
-    for flat in np.argsort(-score, axis=None):
-        i, j = np.unravel_index(flat, score.shape)
-        if score[i, j] < min_mac:
-            break
-        if i in used_t or j in used_f:
-            continue
-        used_t.add(int(i))
-        used_f.add(int(j))
-        pairs.append(dict(test=int(i), f_test=float(ft[i]), fe=int(j), f_fe=float(ff[j]),
-                          df_pct=float(100 * (ff[j] / ft[i] - 1)), mac=float(M[i, j]),
-                          zeta_test=float(test.damping[i])))
-    pairs.sort(key=lambda p: p["test"])
+    matched = greedy_pairs(score, min_mac)
+    used_t = {i for i, _ in matched}
+    used_f = {j for _, j in matched}
+    pairs = sorted((dict(test=i, f_test=float(ft[i]), fe=j, f_fe=float(ff[j]),
+                         df_pct=float(100 * (ff[j] / ft[i] - 1)), mac=float(M[i, j]),
+                         zeta_test=float(test.damping[i])) for i, j in matched),
+                   key=lambda p: p["test"])
     un_t = [int(i) for i in np.where(in_band)[0] if i not in used_t]
     fe_band = (ff >= band_hz[0]) & (ff <= band_hz[1])
     un_f = [int(j) for j in np.where(fe_band)[0] if j not in used_f]
