@@ -13,13 +13,19 @@ there applies its force straight into the block's equations and reads the
 patch's displaced position back (two-way coupling). No floating frame, no
 per-step matrix updates; the Jacobian is the constant K and D.
 
-Measured cost (4 cylinders, 2000 rpm, 3sfe_coarse: 204 block coordinates,
-CPU s per engine cycle on a loaded 2-core machine; see
-``benchmarks/bench_fe_block.py``): 38 with the engine's EXUdense solver, 10.8
-with EigenDense, 4.6 with modes to 8 kHz and no correction vectors (118
-coordinates); rigid block with the same connectors 0.9. The flexible wall
-also raises the engine's Jacobian updates about 5x (171 vs 33 per 620 steps).
-The 1.5 s target is not met.
+Measured cost (``python benchmarks/bench_fe_block_formulations.py``, 2000 rpm,
+3sfe_sweep: 48 patch + 71 modal coordinates, one core, idle machine): 3.6 CPU s
+per engine cycle on EigenDense against 0.5 for the rigid block; EXUdense 8.6,
+EigenSparse 4.8, the same matrices stored sparse 6.2 (Exudyn's sparse
+products cost ~6 ns per entry, its dense ones ~1.4 ns). The flexible wall also
+raises the Jacobian updates about 5x (204 vs 44 per 1235 steps). A
+modal-diagonal form (M = I, K, D diagonal) tied to the patches by
+``ObjectConnectorCoordinateVector`` constraints is 13x slower per step (their
+reaction forces grow with rows x modes^2); a fixed-frame
+``ObjectFFRFreducedOrder`` without FFRF terms gave a non-finite Jacobian; the
+one-way path fails its agreement test (squared envelope correlation 0.81 /
+0.63 for rigid-bore / static-compliance forces, need 0.95). The 1.5 s target
+is not met.
 """
 from __future__ import annotations
 
