@@ -9,11 +9,11 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..config import to_mapping
 from .config import BlockConfig
 from .reduction import ReducedModel
@@ -42,19 +42,12 @@ def cache_key(cfg: BlockConfig, layout: dict) -> str:
 
 
 def save_reduced(path: Path, rm: ReducedModel) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".tmp.npz") as tmp:   # numpy keeps a name ending in .npz
         np.savez(tmp, M=rm.M, K=rm.K, mode_hz=rm.mode_hz,
                  patch_keys=np.array([f"{c}:{p}" for c, p in rm.patch_keys]),
                  patch_positions=rm.patch_positions, sensor_names=np.array(rm.sensor_names, dtype=str),
                  sensor_rows=rm.sensor_rows, sensor_positions=rm.sensor_positions,
                  info=json.dumps(rm.info))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def load_reduced(path: Path) -> ReducedModel:
