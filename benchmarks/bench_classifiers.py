@@ -112,19 +112,26 @@ def main(argv=None):
     print(f"  pipeline fit             {t_pipe * 1e3:8.1f} ms")
     print(f"  diagnose {len(te)} rows        {t_diag * 1e3:8.1f} ms")
 
-    st = pipe.stages(te.amplitudes, te.phases_deg, te.speed_rpm, te.load_Nm)
+    # the main job's configuration: referenced phases, one-input (envelope RMS) severity MLPs
+    ref = DiagnosisPipeline(severity_inputs="envelope_rms", phase_reference="normal",
+                            severity_floor=1 / 6)
+    t_ref = median_time(lambda: ref.fit(**tr.fit_kwargs()), args.repeats)
+    print(f"  pipeline fit, main-job options {t_ref * 1e3:8.1f} ms   ratio to seed options "
+          f"{t_ref / t_pipe:5.2f}")
     slap = te.y_slap == 1
-    print("\nquality on the toy test rows (unseen loads 65/95 N m):")
-    print(f"  detection: Eq.(6) {fitness(st['p_slap'], te.y_slap):.3e}, "
-          f"errors {(st['slap'] != slap).sum()} of {len(te)}")
-    print(f"  location: {(st['cylinder'][slap] == te.cylinder[slap]).mean() * 100:.1f} % correct")
     lv = np.isin(te.clearance_ratio, (3.0, 6.0))
-    print(f"  severity: Eq.(6) on 3x/6x {fitness(st['severity'][lv], te.y_severity[lv]):.3e}")
-    for r in (4.5, 8.0):
-        m = te.clearance_ratio == r
-        cr = st["clearance_ratio"][m]
-        print(f"  {r:g}x read as clearance ratio {cr.mean():.3f} (min {cr.min():.3f}, "
-              f"max {cr.max():.3f}; {np.mean(np.abs(cr / r - 1) <= 0.1) * 100:.0f} % within 10 %)")
+    for label, pp in (("seed options", pipe), ("main-job options", ref)):
+        st = pp.stages(te.amplitudes, te.phases_deg, te.speed_rpm, te.load_Nm)
+        print(f"\nquality on the toy test rows (unseen loads 65/95 N m), {label}:")
+        print(f"  detection: Eq.(6) {fitness(st['p_slap'], te.y_slap):.3e}, "
+              f"errors {(st['slap'] != slap).sum()} of {len(te)}")
+        print(f"  location: {(st['cylinder'][slap] == te.cylinder[slap]).mean() * 100:.1f} % correct")
+        print(f"  severity: Eq.(6) on 3x/6x {fitness(st['severity'][lv], te.y_severity[lv]):.3e}")
+        for r in (4.5, 8.0):
+            m = te.clearance_ratio == r
+            cr = st["clearance_ratio"][m]
+            print(f"  {r:g}x read as clearance ratio {cr.mean():.3f} (min {cr.min():.3f}, "
+                  f"max {cr.max():.3f}; {np.mean(np.abs(cr / r - 1) <= 0.1) * 100:.0f} % within 10 %)")
 
 
 if __name__ == "__main__":

@@ -16,9 +16,12 @@ so a killed run resumes where it stopped and a second run simulates nothing::
     DIR/model/              the trained model (``pistonslap diagnose --model DIR/model``)
     DIR/report/             index.html, PNG figures, results.json
 
-What reaches training: the simulated study's features and labels, and the
-*amplitude variation* measured on the calibration recordings (rig runs at
-normal clearance with their own seeds, never the test recordings). Nothing
+What reaches training: the simulated study's features and labels, and two
+things measured on the calibration recordings (rig runs at normal clearance
+with their own seeds, never the test recordings): the *amplitude variation*
+applied to the simulated features, and the *normal level* the detector's
+inputs (and the PNN's normal-referenced phases) are referenced to
+(``RunConfig.level_reference``). Nothing
 from the test recordings reaches training, feature selection or scaling;
 their ``/truth`` is read only by :mod:`pistonslap.report.scoring`.
 """
@@ -35,12 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, PistonslapError, check_range
+from .config import ConfigError, PistonslapError, check_choice, check_range
 
 #: channels kept from every simulation (the rest is not needed downstream)
 KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
-PIPELINE_SCHEMA = 1
+PIPELINE_SCHEMA = 2
 MARKER = "run.json"
 
 
@@ -86,7 +89,17 @@ class RunConfig:
     ga_population: int = 24
     cv: int = 5
     hidden_sizes: tuple = (5, 10, 20, 30)
-    severity_hidden_sizes: tuple = (5, 10, 20)
+    #: MLP2 candidates; small sizes too, since with ``severity_inputs="envelope_rms"`` it has one input
+    severity_hidden_sizes: tuple = (1, 2, 5, 10)
+    #: what MLP2 reads: "envelope_rms" (one robust level, the envelope's harmonic RMS) or
+    #: "harmonics" (the seed: the GA-selected amplitudes); see DiagnosisPipeline
+    severity_inputs: str = "envelope_rms"
+    #: reference MLP1's inputs to the engine's own normal level measured on the
+    #: calibration recordings (classifiers.reference_gain); False = gain 1 (the seed)
+    level_reference: bool = True
+    #: what the PNN reads: phases of the harmonics' excess over the simulated normal
+    #: engine ("normal") or of the harmonics as they are ("none", the seed)
+    phase_reference: str = "normal"
     spreads: tuple = (0.05, 0.1, 0.2, 0.4)
     seed: int = 0
     label: str = "full"
@@ -98,13 +111,17 @@ class RunConfig:
         check_range("cv", self.cv, 2, 20)
         check_range("k_amplitude", self.k_amplitude, 1, self.n_harmonics - 1)
         check_range("n_phase", self.n_phase, 1, 10)
+        check_choice("severity_inputs", self.severity_inputs, ("envelope_rms", "harmonics"))
+        check_choice("phase_reference", self.phase_reference, ("normal", "none"))
+        if not isinstance(self.level_reference, bool):
+            raise ConfigError("level_reference", self.level_reference, "true or false")
 
     @classmethod
     def quick(cls, **kw) -> "RunConfig":
         """``--quick``: one load (80 N m), all speeds, cylinders and fault levels."""
         base = dict(loads_Nm=(80.0,), calibration_points=((2000.0, 80.0),), calibration_repeats=3,
                     ga_generations=15, ga_population=16, cv=3, hidden_sizes=(5, 10, 20),
-                    severity_hidden_sizes=(5, 10), label="quick")
+                    severity_hidden_sizes=(1, 2, 5), label="quick")
         base.update(kw)
         return cls(**base)
 
@@ -392,10 +409,30 @@ def _select(est, X, y, values, *, param="hidden_layer_sizes", **kw):
     return select_hidden_size(est, X, y, values, param=param, **kw)
 
 
+def severity_size_choice(cv_best, candidates, *, cases_held_out: bool):
+    """MLP2's hidden size: the CV best, or the smallest candidate when the CV folds
+    could not hold out whole cases.
+
+    Folds that split the variations of one simulated case measure how well a net
+    fits that case's scatter, not how it carries over to another case, so they
+    give no evidence for a larger net (and larger ones extrapolate worse).
+
+    Returns
+    -------
+    size, note : the chosen size and a note for the report ("" if the CV best).
+    """
+    candidates = list(candidates)
+    if cases_held_out or len(candidates) < 2:
+        return cv_best, ""
+    small = min(candidates, key=lambda h: int(np.sum(h)))
+    return small, f"; so the smallest candidate ({small}) is used, not the CV best ({cv_best})"
+
+
 def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
     """Feature selection, hidden sizes, fit; returns (pipeline, info dict)."""
     from .classifiers import (PNN, DetectionMLP, DiagnosisPipeline, SeverityMLP, build_seed_design,
-                              fitness)
+                              envelope_rms, fitness, severity_from_clearance_ratio)
+    from .classifiers.diagnosis import excess_phases, normal_baseline
     from .signal import feature_variation_std, select_amplitude_features, select_phase_features
     timings = {}
     t = time.perf_counter()
@@ -414,6 +451,10 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     _say(f"training set: {int(slap.sum())} slap + {int((~slap).sum())} normal varied rows "
          f"({len(base)} simulated cases x {n_variations}); variation from {len(calib_rows)} "
          f"calibration recordings, median amplitude CV {np.median(amp_cv):.3f}")
+    # the simulated healthy engine (no slap, no misfire): the model's normal baseline, the
+    # reference of the PNN's phases and of the level (against the calibration recordings)
+    hidx = np.array([i for i, r in enumerate(train_rows) if not r["params"].get("slap_cylinders")
+                     and not r["params"].get("misfire")], dtype=int)
     timings["design_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -423,7 +464,15 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
                                         population=cfg.ga_population)
     amp_h = tuple(int(i) + 1 for i in amp_sel.selected)
     bslap = base.y_slap == 1
-    ph_sel = select_phase_features(base.phases_deg[bslap], labels=base.cylinder[bslap], max_harmonic=10)
+    if hidx.size == 0:  # phase baseline: healthy cases, else every normal-clearance case
+        hidx = np.flatnonzero(base.y_slap == 0)
+    phase_ref = cfg.phase_reference if hidx.size else "none"
+    base_ph = base.phases_deg
+    if phase_ref == "normal":
+        bpts, bB = normal_baseline(base.amplitudes[hidx], base.phases_deg[hidx], base.speed_rpm[hidx],
+                                   base.load_Nm[hidx])
+        base_ph = excess_phases(base.amplitudes, base.phases_deg, base.speed_rpm, base.load_Nm, bpts, bB)
+    ph_sel = select_phase_features(base_ph[bslap], labels=base.cylinder[bslap], max_harmonic=10)
     ph_h = choose_phase_harmonics(ph_sel, cfg.n_phase)
     _say(f"amplitude harmonics {list(amp_h)}; phase harmonics {list(ph_h)}")
     timings["selection_s"] = time.perf_counter() - t
@@ -436,7 +485,14 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     ncyl = np.unique(design.cylinder[slap]).size
     pnn_tab = None
     if ncyl > 1:
-        pnn_tab = _select(PNN(), design.phases_deg[slap][:, pi], design.cylinder[slap], cfg.spreads,
+        loc_ph = design.phases_deg[slap]
+        if phase_ref == "normal":
+            h = np.isin(design.case_id, hidx)
+            dpts, dB = normal_baseline(design.amplitudes[h], design.phases_deg[h], design.speed_rpm[h],
+                                       design.load_Nm[h])
+            loc_ph = excess_phases(design.amplitudes[slap], loc_ph, design.speed_rpm[slap],
+                                   design.load_Nm[slap], dpts, dB)
+        pnn_tab = _select(PNN(), loc_ph[:, pi], design.cylinder[slap], cfg.spreads,
                           cv=cfg.cv, seed=cfg.seed, groups=design.case_id[slap], param="spread")
     sev_template = SeverityMLP(by_cylinder=True)
     # every fold must train every (speed, cylinder) model on both levels: with
@@ -451,23 +507,39 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         sev_groups, sev_cv = None, cfg.cv
         sev_note = ("only one base case per speed, cylinder and level: folds split the variations of a "
                     "case (the CV score is optimistic)")
-    sev_tab = _select(sev_template, design.amplitudes[slap][:, ai], design.y_severity[slap],
+    sev_X = (envelope_rms(design.amplitudes[slap])[:, None] if cfg.severity_inputs == "envelope_rms"
+             else design.amplitudes[slap][:, ai])
+    sev_tab = _select(sev_template, sev_X, design.y_severity[slap],
                       cfg.severity_hidden_sizes, cv=sev_cv, seed=cfg.seed, groups=sev_groups,
                       speed_rpm=design.speed_rpm[slap], load_Nm=design.load_Nm[slap],
                       cylinder=design.cylinder[slap])
+    sev_best, why = severity_size_choice(sev_tab.best, cfg.severity_hidden_sizes,
+                                         cases_held_out=sev_groups is not None)
+    sev_note += why
     timings["hidden_size_s"] = time.perf_counter() - t
     _say(f"chosen: MLP1 {det_tab.best} hidden, PNN spread "
-         f"{pnn_tab.best if pnn_tab else PNN().spread}, MLP2 {sev_tab.best} hidden")
+         f"{pnn_tab.best if pnn_tab else PNN().spread}, MLP2 {sev_best} hidden")
 
     t = time.perf_counter()
     pipe = DiagnosisPipeline(
         detector=DetectionMLP(hidden_layer_sizes=det_tab.best),
         locator=PNN(spread=pnn_tab.best) if pnn_tab else PNN(),
-        rater=sev_template.set_params(hidden_layer_sizes=sev_tab.best),
+        rater=sev_template.set_params(hidden_layer_sizes=sev_best),
         amplitude_harmonics=amp_h, phase_harmonics=ph_h, signal_settings=signal_settings(cfg),
-    ).fit(**design.fit_kwargs())
+        severity_inputs=cfg.severity_inputs, phase_reference=phase_ref,
+        severity_floor=severity_from_clearance_ratio(1.0),
+    ).fit(**design.fit_kwargs(), baseline_rows=np.isin(design.case_id, hidx))
     timings["fit_s"] = time.perf_counter() - t
     st = pipe.stages(design.amplitudes, design.phases_deg, design.speed_rpm, design.load_Nm)
+    # set after fitting and the training-fit scores: training rows are on the model's scale
+    gain, gain_points = 1.0, []
+    if cfg.level_reference and hasattr(pipe, "baseline_"):
+        gain, gain_points = pipe.reference_gain_from(
+            ca, [float(r["speed_rpm"]) for r in calib_rows], [float(r["load_Nm"]) for r in calib_rows])
+    _say(f"level reference: recordings x {gain:.3g} for MLP1 and the PNN (simulated / calibration "
+         f"normal level at {len(gain_points)} operating point(s))" if cfg.level_reference
+         else "level reference: off (gain 1)")
+    pipe.set_params(reference_gain=gain)
     train_fit = {
         "detection_fitness": fitness(st["p_slap"], design.y_slap),
         "localization_accuracy": float(np.mean(st["cylinder"][slap] == design.cylinder[slap])),
@@ -480,10 +552,12 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
                       "rel_std_complex": rel_std},
         "amplitude_selection": amp_sel.to_dict(), "phase_selection": ph_sel.to_dict(),
         "amplitude_harmonics": list(amp_h), "phase_harmonics": list(ph_h),
+        "severity_inputs": cfg.severity_inputs, "phase_reference": phase_ref,
+        "level_reference": {"on": cfg.level_reference, "gain": gain, "points": gain_points},
         "hidden_size": {"detector": det_tab.rows(), "detector_best": det_tab.best,
                         "pnn_spread": pnn_tab.rows() if pnn_tab else [],
                         "pnn_spread_best": pnn_tab.best if pnn_tab else PNN().spread,
-                        "severity": sev_tab.rows(), "severity_best": sev_tab.best,
+                        "severity": sev_tab.rows(), "severity_best": sev_best,
                         "severity_cv_note": sev_note},
         "training_fit": train_fit, "timings_s": timings,
     }

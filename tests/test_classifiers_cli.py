@@ -95,3 +95,34 @@ def test_diagnose_errors_are_one_line_exit_2(model_dir, tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1
     assert main(["diagnose", "--model", str(model_dir), str(tmp_path / "missing.h5")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_diagnose_calibration_sets_the_reference_gain(model_dir, tmp_path, capsys):
+    # a quieter measuring chain: accel at half the sensitivity -> squared envelope / 4
+    quiet = _rec(1500.0, 50.0, 1.0, 1, seed=2001)
+    quiet["accel"].data[:] *= 0.5
+    quiet.write(tmp_path / "normal_quiet.h5")
+    _rec(1500.0, 50.0, 1.0, 1, seed=2002).write(tmp_path / "normal.h5")
+    slap = _rec(3000.0, 110.0, 6.0, 2, seed=2003)
+    slap.write(tmp_path / "slap.h5")
+    off = _rec(2000.0, 80.0, 1.0, 1, seed=2004)
+    off.write(tmp_path / "normal_2000.h5")
+    f = str(tmp_path / "slap.h5")
+    assert main(["diagnose", "--model", str(model_dir), "--calibration",
+                 str(tmp_path / "normal.h5"), f]) == 0
+    out = capsys.readouterr()
+    same = json.loads(out.out)
+    gain_same = float(out.err.split("reference gain ")[1].split()[0])
+    assert 0.6 < gain_same < 1.6
+    assert set(same) == {"recording", "slap", "p_slap", "cylinder", "severity", "clearance_ratio"}
+    assert main(["diagnose", "--model", str(model_dir), "--calibration",
+                 str(tmp_path / "normal_quiet.h5"), f]) == 0
+    out = capsys.readouterr()
+    gain_quiet = float(out.err.split("reference gain ")[1].split()[0])
+    assert gain_quiet / gain_same == pytest.approx(4.0, rel=0.25)
+    # no shared operating point: a one-line error, exit 2
+    assert main(["diagnose", "--model", str(model_dir), "--calibration",
+                 str(tmp_path / "normal_2000.h5"), f]) == 2
+    err = capsys.readouterr().err
+    assert "--calibration" in err and "2000 rpm/80 N m" in err and "allowed" in err
+    assert len(err.strip().splitlines()) == 1

@@ -21,7 +21,8 @@ from pistonslap.cases.runner import RunSummary
 from pistonslap.cases.store import CaseStore
 from pistonslap.classifiers.synthetic import firing_slot
 from pistonslap.cli import main
-from pistonslap.pipeline import RunConfig, RunError, choose_phase_harmonics, run_pipeline
+from pistonslap.pipeline import (RunConfig, RunError, choose_phase_harmonics, run_pipeline,
+                                 severity_size_choice)
 from pistonslap.report.scoring import score
 from pistonslap.signal.synthetic import synthetic_recording
 
@@ -105,6 +106,17 @@ def test_results_and_report(job):
     assert len(rj["training"]["amplitude_harmonics"]) == 10
     assert len(rj["training"]["phase_harmonics"]) == 4
     assert rj["variation"]["n_calibration"] == 3
+    # level reference from the calibration recordings (same synthetic engine: gain near 1),
+    # phase reference and the one-input severity rater are recorded with the training
+    lr = rj["training"]["level_reference"]
+    assert lr["on"] and [(p["speed_rpm"], p["load_Nm"]) for p in lr["points"]] == [(2000.0, 80.0)]
+    assert 0.5 < lr["gain"] < 2.0 and lr["gain"] == pytest.approx(lr["points"][0]["ratio"])
+    assert rj["training"]["severity_inputs"] == "envelope_rms"
+    assert rj["training"]["phase_reference"] == "normal"
+    model = json.loads((work / "model" / "model.json").read_text())
+    assert model["reference_gain"] == pytest.approx(lr["gain"])
+    assert model["phase_reference"] == "normal" and model["severity_floor"] == pytest.approx(1 / 6)
+    assert all(c["stage_severity"] >= 1 / 6 - 1e-12 for c in rj["cases"])
     # a clear synthetic signal: the three stages should get these right
     assert det["false_negative"] == 0 and det["false_positive"] == 0
     assert rj["localization"]["correct"] == rj["localization"]["n"] == 4
@@ -164,6 +176,18 @@ def test_fresh_refuses_a_foreign_folder(tmp_path):
     assert (tmp_path / "keep.txt").is_file()
 
 
+def test_run_config_checks_the_referencing_options():
+    from pistonslap.config import ConfigError
+    with pytest.raises(ConfigError, match="severity_inputs"):
+        RunConfig(severity_inputs="rms")
+    with pytest.raises(ConfigError, match="phase_reference"):
+        RunConfig(phase_reference="healthy")
+    with pytest.raises(ConfigError, match="level_reference"):
+        RunConfig(level_reference="yes")
+    q = RunConfig.quick()
+    assert (q.severity_inputs, q.phase_reference, q.level_reference) == ("envelope_rms", "normal", True)
+
+
 def test_run_cli_reports_bad_options(capsys):
     assert main(["run", "--workers", "0"]) == 2
     assert "--workers" in capsys.readouterr().err
@@ -207,3 +231,10 @@ def test_choose_phase_harmonics_keeps_an_odd_one():
         ranking = np.array([2, 6, 10, 3, 5])
     assert choose_phase_harmonics(Sel, 3) == (2, 6, 3)
     assert choose_phase_harmonics(Sel, 4) == (2, 6, 10, 3)
+
+
+def test_severity_size_choice_prefers_the_smallest_net_without_held_out_cases():
+    assert severity_size_choice(5, (1, 2, 5), cases_held_out=True) == (5, "")
+    size, note = severity_size_choice(5, (2, 1, 5), cases_held_out=False)
+    assert size == 1 and "smallest candidate (1)" in note and "CV best (5)" in note
+    assert severity_size_choice(5, (5,), cases_held_out=False) == (5, "")

@@ -11,6 +11,9 @@ Criterion and model choice
     :class:`SelectionTable`.
 Pipeline
     :class:`DiagnosisPipeline` (fit / diagnose / save / load), :class:`ModelError`.
+Level referencing
+    :func:`reference_gain` -- simulated over recorded normal level from
+    normal calibration recordings (``DiagnosisPipeline(reference_gain=...)``).
 Scores
     :func:`evaluate_stages` -- rates, confusion matrices, Eq. (6), the issue's
     targets (for reports; labels from evaluation bookkeeping only).
@@ -26,13 +29,15 @@ from .diagnosis import (SEED_AMPLITUDE_HARMONICS, SEED_PHASE_HARMONICS, Diagnosi
 from .fitness import fitness
 from .metrics import evaluate_stages
 from .pnn import PNN, embed_phases
+from .reference import reference_gain
 from .selection import SelectionTable, select_hidden_size
 from .severity import (SEVERITY_TO_CLEARANCE, SeverityMLP, clearance_ratio_from_severity,
-                       severity_from_clearance_ratio)
+                       envelope_rms, severity_from_clearance_ratio)
 
 __all__ = [
     "DetectionMLP", "PNN", "embed_phases", "SeverityMLP", "SEVERITY_TO_CLEARANCE",
-    "clearance_ratio_from_severity", "severity_from_clearance_ratio",
+    "clearance_ratio_from_severity", "severity_from_clearance_ratio", "envelope_rms",
+    "reference_gain",
     "fitness", "evaluate_stages", "select_hidden_size", "SelectionTable",
     "DiagnosisPipeline", "ModelError", "SEED_AMPLITUDE_HARMONICS", "SEED_PHASE_HARMONICS",
     "FeatureSet", "build_seed_design", "labels_from_clearance_factors", "vary_features",

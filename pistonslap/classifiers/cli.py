@@ -52,10 +52,61 @@ def diagnose_file(pipe, path):
     return {"recording": str(path), **d}, notes
 
 
+def rereference(pipe, paths):
+    """Set ``pipe.reference_gain`` from normal-clearance recordings of the engine to diagnose.
+
+    Parameters
+    ----------
+    pipe : DiagnosisPipeline
+    paths : list of str
+        Recordings of that engine (and measuring chain) at normal clearance, at
+        operating points the model was trained on. Never the recordings diagnosed.
+
+    Returns
+    -------
+    gain : float
+    per_point : list of dict
+
+    Raises
+    ------
+    ModelError
+        No recording shares an operating point with the model's normal baseline.
+    """
+    import numpy as np
+
+    from ..recording import Recording
+    from ..signal import envelope_features
+    from .diagnosis import ModelError
+
+    amps, speeds, loads = [], [], []
+    for path in paths:
+        rec = Recording.read(path)
+        amps.append(envelope_features(rec, **(pipe.signal_settings or {})).amplitude)
+        speeds.append(rec.speed_rpm)
+        loads.append(rec.load_Nm)
+    try:
+        gain, per = pipe.reference_gain_from(np.vstack(amps), speeds, loads)
+    except ValueError as e:
+        raise ModelError(f"--calibration: {e}") from None
+    if not per:
+        have = ", ".join(f"{s:g} rpm/{q:g} N m" for s, q in pipe.baseline_points_)
+        got = ", ".join(sorted({f"{s:g} rpm/{q:g} N m" for s, q in zip(speeds, loads)}))
+        raise ModelError(f"--calibration: recordings at {got}; allowed: recordings at one of the "
+                         f"model's normal operating points ({have})")
+    pipe.set_params(reference_gain=gain)
+    return gain, per
+
+
 def _diagnose(args) -> int:
     from .diagnosis import DiagnosisPipeline
 
     pipe = DiagnosisPipeline.load(args.model)
+    if args.calibration:
+        old = pipe.reference_gain
+        gain, per = rereference(pipe, args.calibration)
+        print(f"pistonslap diagnose: note: reference gain {gain:.4g} from {len(args.calibration)} "
+              f"calibration recording(s) at {len(per)} operating point(s) (model's: {old:.4g})",
+              file=sys.stderr)
     failed = 0
     for path in args.files:
         try:
@@ -79,8 +130,15 @@ def register(subparsers):
                     "severity, clearance_ratio}; cylinder/severity/clearance_ratio are null "
                     "when no slap is detected. Severity is on the seed's scale (0.5 = 3x, "
                     "1.0 = 6x normal clearance); clearance_ratio = 6 x severity. Never reads "
-                    "/truth.")
+                    "/truth. A model from `pistonslap run` is referenced to the normal level of "
+                    "the engine its calibration recordings came from (model.json "
+                    "reference_gain); for another engine or measuring chain pass normal-clearance "
+                    "recordings of it with --calibration.")
     p.add_argument("--model", required=True, metavar="DIR",
                    help="model folder written by DiagnosisPipeline.save")
+    p.add_argument("--calibration", action="append", metavar="NORMAL.h5", default=[],
+                   help="a normal-clearance recording of the engine diagnosed, at an operating "
+                        "point the model was trained on (repeat the option for several); sets "
+                        "the model's reference gain for this run (never pass the files diagnosed)")
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings (pistonslap HDF5)")
     p.set_defaults(func=_diagnose)

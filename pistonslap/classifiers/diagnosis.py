@@ -39,7 +39,8 @@ from sklearn.utils.validation import check_is_fitted
 from ..config import PistonslapError
 from .detection import DetectionMLP
 from .pnn import PNN
-from .severity import SeverityMLP, clearance_ratio_from_severity
+from .reference import reference_gain
+from .severity import SeverityMLP, clearance_ratio_from_severity, envelope_rms
 
 #: Amplitude harmonics the seed's GA chose, in the seed's rank order.
 SEED_AMPLITUDE_HARMONICS = (14, 21, 23, 19, 1, 13, 25, 27, 6, 16)
@@ -50,6 +51,12 @@ MODEL_FORMAT = "pistonslap.diagnosis"
 MODEL_VERSION = 1
 _STAGE_CLASSES = {"DetectionMLP": DetectionMLP, "PNN": PNN, "SeverityMLP": SeverityMLP}
 _STAGES = ("detector", "locator", "rater")
+#: What the severity MLPs read: the selected harmonic amplitudes (the seed) or
+#: one robust level, the envelope's harmonic RMS (:func:`envelope_rms`).
+SEVERITY_INPUTS = ("harmonics", "envelope_rms")
+#: What the PNN reads the phases of: the harmonics as they are (the seed), or
+#: their excess over the normal engine's (:class:`DiagnosisPipeline` ``phase_reference``).
+PHASE_REFERENCES = ("none", "normal")
 
 
 class ModelError(PistonslapError):
@@ -82,6 +89,66 @@ def _jsonable(v):
 
 from ..atomic import atomic_write_bytes as _atomic_write
 
+
+def normal_baseline(amplitudes, phases_deg, speed_rpm, load_Nm):
+    """Mean complex envelope harmonics per operating point (speed to 1 rpm, load to 0.1 N m).
+
+    Parameters
+    ----------
+    amplitudes, phases_deg : ndarray, shape (n, n_harmonics)
+        Normal-engine rows.
+    speed_rpm, load_Nm : ndarray, shape (n,)
+
+    Returns
+    -------
+    points : ndarray, shape (m, 2)
+        (speed_rpm, load_Nm) of each baseline.
+    baseline : ndarray of complex, shape (m, n_harmonics)
+    """
+    A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+    C = A * np.exp(1j * np.deg2rad(np.atleast_2d(np.asarray(phases_deg, dtype=float))))
+    pts = np.column_stack([np.round(np.asarray(speed_rpm, dtype=float)),
+                           np.round(np.asarray(load_Nm, dtype=float), 1)])
+    upts, inv = np.unique(pts, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    return upts.astype(float), np.array([C[inv == i].mean(axis=0) for i in range(len(upts))])
+
+
+def nearest_point(points, speed_rpm, load_Nm):
+    """Index of the nearest ``points`` row per query: nearest speed first, then nearest load.
+
+    Returns
+    -------
+    ndarray of int, shape (n,)
+    """
+    bp = np.asarray(points, dtype=float)
+    s = np.atleast_1d(np.asarray(speed_rpm, dtype=float))
+    q = np.atleast_1d(np.asarray(load_Nm, dtype=float))
+    ds = np.abs(s[:, None] - bp[None, :, 0])
+    near = ds <= ds.min(axis=1, keepdims=True) + 1e-9
+    dq = np.where(near, np.abs(q[:, None] - bp[None, :, 1]), np.inf)
+    return np.argmin(dq, axis=1)
+
+
+def excess_phases(amplitudes, phases_deg, speed_rpm, load_Nm, points, baseline, gain=1.0):
+    """Phases (deg) of ``gain * A exp(i phi)`` minus the nearest normal baseline.
+
+    Parameters
+    ----------
+    amplitudes, phases_deg : ndarray, shape (n, n_harmonics)
+    speed_rpm, load_Nm : ndarray, shape (n,)
+    points, baseline : from :func:`normal_baseline`
+    gain : float
+        Level reference of the rows (1 for simulation; see ``reference_gain``).
+
+    Returns
+    -------
+    ndarray, shape (n, n_harmonics)
+    """
+    A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+    C = gain * A * np.exp(1j * np.deg2rad(np.atleast_2d(np.asarray(phases_deg, dtype=float))))
+    return np.angle(C - baseline[nearest_point(points, speed_rpm, load_Nm)], deg=True)
+
 class DiagnosisPipeline(BaseEstimator):
     """Detect, then locate, then rate piston slap from envelope harmonics.
 
@@ -101,6 +168,42 @@ class DiagnosisPipeline(BaseEstimator):
         (as the seed).
     phase_harmonics : sequence of int, default=SEED_PHASE_HARMONICS
         Harmonics whose phases (degrees) feed the PNN.
+    severity_inputs : {"harmonics", "envelope_rms"}, default="harmonics"
+        Inputs of the severity MLPs. ``"harmonics"`` (the seed): the
+        amplitudes of ``severity_harmonics``. ``"envelope_rms"``: one input,
+        the RMS of all envelope harmonics (:func:`envelope_rms`), which sums
+        the impact energy over the whole spectrum instead of reading a few
+        harmonics whose amplitudes swing with small shifts of impact timing;
+        it grows monotonically with clearance, so the linear output
+        extrapolates to untrained clearances more steadily.
+        ``severity_harmonics`` must be None with ``"envelope_rms"``.
+    phase_reference : {"none", "normal"}, default="none"
+        What the PNN reads the phases of. ``"none"`` (the seed): the
+        recording's harmonics. ``"normal"``: their excess over the normal
+        engine, ``reference_gain * A exp(i phi) - B``, where ``B`` is the mean
+        complex harmonics of the training's normal rows (``baseline_rows`` of
+        :meth:`fit`) at the nearest trained operating point. The normal
+        engine's own events (combustion, normal-clearance slap, strongest in
+        the cylinder nearest the sensor) otherwise set the phases of a weak
+        slap in a far cylinder; the excess is what the slap adds.
+    severity_floor : float or None, default=None
+        Rated severities below it are raised to it. The main job uses 1/6,
+        the normal clearance (ratio 1): a rating of a detected slap that says
+        "less clearance than a normal engine" has no physical meaning, and
+        the linear output can go there (even negative) when a recording is
+        quieter than the lowest trained severity. None = the raw MLP2 output.
+    reference_gain : float, default=1.0
+        Level referencing: the detector sees ``reference_gain * amplitudes``,
+        and with ``phase_reference="normal"`` the PNN the phases of the
+        referenced harmonics minus the normal baseline. Set it to the simulated
+        normal engine's level over the recorded normal engine's level at the
+        same operating points (:func:`pistonslap.classifiers.reference_gain`,
+        from normal *calibration* recordings, never from the recordings
+        diagnosed), so "louder than normal" is judged against the engine's own
+        normal level. Severity (stage 3) is rated on the model's own scale,
+        unreferenced: a gain measured at normal clearance says how the normal
+        engine differs from the model, not how its slap does. Training rows
+        (simulation) are on the model's scale: ``fit`` uses gain 1.
     threshold : float, default=0.5
         Slap when the detector output ``p_slap >= threshold``.
     signal_settings : dict or None
@@ -118,13 +221,19 @@ class DiagnosisPipeline(BaseEstimator):
 
     def __init__(self, detector=None, locator=None, rater=None,
                  amplitude_harmonics=SEED_AMPLITUDE_HARMONICS, severity_harmonics=None,
-                 phase_harmonics=SEED_PHASE_HARMONICS, threshold=0.5, signal_settings=None):
+                 phase_harmonics=SEED_PHASE_HARMONICS, severity_inputs="harmonics",
+                 phase_reference="none", severity_floor=None, reference_gain=1.0,
+                 threshold=0.5, signal_settings=None):
         self.detector = detector
         self.locator = locator
         self.rater = rater
         self.amplitude_harmonics = amplitude_harmonics
         self.severity_harmonics = severity_harmonics
         self.phase_harmonics = phase_harmonics
+        self.severity_inputs = severity_inputs
+        self.phase_reference = phase_reference
+        self.severity_floor = severity_floor
+        self.reference_gain = reference_gain
         self.threshold = threshold
         self.signal_settings = signal_settings
 
@@ -135,6 +244,42 @@ class DiagnosisPipeline(BaseEstimator):
             "severity_harmonics", self.severity_harmonics, n_harmonics)
         ph = _harmonic_index("phase_harmonics", self.phase_harmonics, n_harmonics)
         return amp, sev, ph
+
+    def _rater_inputs(self, A, sev):
+        """Severity-MLP inputs from full amplitude rows ``A`` (n, n_harmonics)."""
+        if self.severity_inputs == "envelope_rms":
+            return envelope_rms(A)[:, None]
+        return A[:, sev]
+
+    def _fit_baseline(self, A, P, speed, load, rows):
+        if not rows.any():
+            raise ValueError("baseline_rows: phase_reference='normal' needs normal rows to "
+                             "make the baseline from")
+        self.baseline_points_, self.baseline_ = normal_baseline(A[rows], P[rows], speed[rows],
+                                                                load[rows])
+
+    def _locator_phases(self, A, P, speed, load, gain):
+        """PNN input phases (deg) of rows ``A``/``P``: referenced to the normal baseline or not."""
+        if self.phase_reference != "normal":
+            return P
+        return excess_phases(A, P, speed, load, self.baseline_points_, self.baseline_, gain)
+
+    def _check_options(self):
+        if self.severity_inputs not in SEVERITY_INPUTS:
+            raise ValueError(f"severity_inputs: got {self.severity_inputs!r}; allowed: "
+                             f"{', '.join(SEVERITY_INPUTS)}")
+        if self.severity_inputs == "envelope_rms" and self.severity_harmonics is not None:
+            raise ValueError("severity_harmonics: allowed: None with severity_inputs='envelope_rms' "
+                             "(that input uses every harmonic)")
+        if self.phase_reference not in PHASE_REFERENCES:
+            raise ValueError(f"phase_reference: got {self.phase_reference!r}; allowed: "
+                             f"{', '.join(PHASE_REFERENCES)}")
+        f = self.severity_floor
+        if f is not None and not (isinstance(f, (int, float, np.floating)) and np.isfinite(f)):
+            raise ValueError(f"severity_floor: got {f!r}; allowed: None or a finite number")
+        g = self.reference_gain
+        if not (isinstance(g, (int, float, np.floating)) and np.isfinite(g) and g > 0):
+            raise ValueError(f"reference_gain: got {g!r}; allowed: a finite number > 0")
 
     def _inputs(self, amplitudes, phases_deg, speed_rpm, load_Nm, *, fitted=True):
         A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
@@ -155,7 +300,8 @@ class DiagnosisPipeline(BaseEstimator):
         return A, P, np.array(speed), np.array(load)
 
     # ----------------------------------------------------------------- fit
-    def fit(self, amplitudes, phases_deg, y_slap, y_cylinder, y_severity, speed_rpm, load_Nm):
+    def fit(self, amplitudes, phases_deg, y_slap, y_cylinder, y_severity, speed_rpm, load_Nm,
+            baseline_rows=None):
         """Train the three stages.
 
         Stage 1 trains on every row; stages 2 and 3 on the slap rows only
@@ -173,12 +319,17 @@ class DiagnosisPipeline(BaseEstimator):
         y_severity : array-like of float, shape (n,)
             Severity of slap rows (0.5 for 3x, 1.0 for 6x).
         speed_rpm, load_Nm : float or array-like, shape (n,)
+        baseline_rows : array-like of bool, shape (n,), optional
+            Rows whose mean harmonics per operating point make the normal
+            baseline of ``phase_reference="normal"`` (e.g. the healthy rows,
+            without misfire); default every normal row (``y_slap == 0``).
 
         Returns
         -------
         self
         """
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm, fitted=False)
+        self._check_options()
         amp, sev, ph = self._indices(A.shape[1])
         y_slap = np.asarray(y_slap).astype(int).ravel()
         y_cyl = np.asarray(y_cylinder).ravel()
@@ -200,26 +351,77 @@ class DiagnosisPipeline(BaseEstimator):
         for stage, cls in zip(_STAGES, (DetectionMLP, PNN, SeverityMLP)):
             if type(getattr(self, stage + "_")) is not cls:
                 raise TypeError(f"{stage}: must be a {cls.__name__} (saving stores its arrays)")
+        # training rows are simulation, on the model's scale: no reference gain in fit
         self.detector_.fit(A[:, amp], y_slap)
-        self.locator_.fit(P[s][:, ph], y_cyl[s].astype(int))
-        self.rater_.fit(A[s][:, sev], y_sev[s], speed_rpm=speed[s], load_Nm=load[s],
+        # the normal engine's mean harmonics: the PNN's reference (phase_reference="normal")
+        # and the level that reference_gain_from compares recorded normal engines with
+        b = (y_slap == 0) if baseline_rows is None else np.asarray(baseline_rows, dtype=bool).ravel()
+        if b.size != A.shape[0]:
+            raise ValueError(f"baseline_rows: got {b.size} values; allowed: one per row "
+                             f"({A.shape[0]})")
+        for attr in ("baseline_points_", "baseline_"):
+            self.__dict__.pop(attr, None)
+        if b.any() or self.phase_reference == "normal":
+            self._fit_baseline(A, P, speed, load, b)
+        Ploc = self._locator_phases(A[s], P[s], speed[s], load[s], 1.0)
+        self.locator_.fit(Ploc[:, ph], y_cyl[s].astype(int))
+        self.rater_.fit(self._rater_inputs(A[s], sev), y_sev[s], speed_rpm=speed[s], load_Nm=load[s],
                         cylinder=y_cyl[s].astype(int))
         self.n_harmonics_ = int(A.shape[1])
         return self
 
+    def reference_gain_from(self, amplitudes, speed_rpm, load_Nm):
+        """The ``reference_gain`` for an engine, from normal recordings of it.
+
+        Compares the envelope RMS of the given normal-clearance recordings with
+        that of the model's normal baseline (the training's normal rows) at the
+        shared operating points (:func:`pistonslap.classifiers.reference_gain`).
+        Does not set it: ``pipe.set_params(reference_gain=gain)``.
+
+        Parameters
+        ----------
+        amplitudes : array-like, shape (n, n_harmonics)
+            Envelope harmonic amplitudes of normal recordings of the engine.
+        speed_rpm, load_Nm : float or array-like, shape (n,)
+
+        Returns
+        -------
+        gain : float
+            1.0 when no operating point is shared.
+        per_point : list of dict
+        """
+        check_is_fitted(self, "detector_")
+        if not hasattr(self, "baseline_"):
+            raise ValueError("reference_gain_from: this model has no normal baseline (it was "
+                             "trained without normal rows)")
+        A, _, speed, load = self._inputs(amplitudes, np.zeros_like(np.atleast_2d(amplitudes)),
+                                         speed_rpm, load_Nm)
+        return reference_gain(np.abs(self.baseline_), self.baseline_points_, A,
+                              list(zip(speed.tolist(), load.tolist())))
+
     # ------------------------------------------------------------- stages
     def detect(self, amplitudes):
-        """Stage 1 output ``p_slap`` per row, shape (n,)."""
+        """Stage 1 output ``p_slap`` per row, shape (n,) (inputs times ``reference_gain``)."""
         check_is_fitted(self, "detector_")
         A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
         amp, _, _ = self._indices(self.n_harmonics_)
-        return self.detector_.predict_proba(A[:, amp])[:, 1]
+        return self.detector_.predict_proba(float(self.reference_gain) * A[:, amp])[:, 1]
 
-    def locate(self, phases_deg):
-        """Stage 2 cylinder per row (whether or not it was detected), shape (n,)."""
+    def locate(self, phases_deg, amplitudes=None, speed_rpm=None, load_Nm=None):
+        """Stage 2 cylinder per row (whether or not it was detected), shape (n,).
+
+        ``amplitudes``, ``speed_rpm`` and ``load_Nm`` are needed with
+        ``phase_reference="normal"`` (to subtract the normal baseline).
+        """
         check_is_fitted(self, "locator_")
         P = np.atleast_2d(np.asarray(phases_deg, dtype=float))
         _, _, ph = self._indices(self.n_harmonics_)
+        if self.phase_reference == "normal":
+            if amplitudes is None or speed_rpm is None or load_Nm is None:
+                raise ValueError("locate: phase_reference='normal' needs amplitudes, speed_rpm "
+                                 "and load_Nm too")
+            A, P, speed, load = self._inputs(amplitudes, P, speed_rpm, load_Nm)
+            P = self._locator_phases(A, P, speed, load, float(self.reference_gain))
         return self.locator_.predict(P[:, ph]).astype(int)
 
     def rate(self, amplitudes, speed_rpm, load_Nm, cylinder=None):
@@ -231,8 +433,9 @@ class DiagnosisPipeline(BaseEstimator):
         check_is_fitted(self, "rater_")
         A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
         _, sev, _ = self._indices(self.n_harmonics_)
-        return self.rater_.predict(A[:, sev], speed_rpm=speed_rpm, load_Nm=load_Nm,
-                                   cylinder=cylinder)
+        out = self.rater_.predict(self._rater_inputs(A, sev), speed_rpm=speed_rpm, load_Nm=load_Nm,
+                                  cylinder=cylinder)
+        return out if self.severity_floor is None else np.maximum(out, float(self.severity_floor))
 
     def stages(self, amplitudes, phases_deg, speed_rpm, load_Nm):
         """All three stage outputs for every row, ignoring the detection gate.
@@ -248,7 +451,7 @@ class DiagnosisPipeline(BaseEstimator):
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
         p = self.detect(A)
-        cyl = self.locate(P)
+        cyl = self.locate(P, A, speed, load)
         sev = self.rate(A, speed, load, cyl)
         return {"p_slap": p, "slap": p >= self.threshold, "cylinder": cyl, "severity": sev,
                 "clearance_ratio": clearance_ratio_from_severity(sev),
@@ -276,7 +479,7 @@ class DiagnosisPipeline(BaseEstimator):
         cyl = np.zeros(p.size, dtype=int)
         sev = np.full(p.size, np.nan)
         if slap.any():
-            cyl[slap] = self.locate(P[slap])
+            cyl[slap] = self.locate(P[slap], A[slap], speed[slap], load[slap])
             sev[slap] = self.rate(A[slap], speed[slap], load[slap], cyl[slap])
         ratio = clearance_ratio_from_severity(sev)
         return [{"slap": bool(slap[i]), "p_slap": float(p[i]),
@@ -305,6 +508,10 @@ class DiagnosisPipeline(BaseEstimator):
                              "params": _jsonable(est.get_params(deep=False)), "state": meta}
             for k, v in arr.items():
                 arrays[f"{stage}:{k}"] = np.asarray(v)
+        if hasattr(self, "baseline_"):
+            arrays["baseline:points"] = self.baseline_points_
+            arrays["baseline:re"] = self.baseline_.real
+            arrays["baseline:im"] = self.baseline_.imag
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         blob = buf.getvalue()
@@ -313,6 +520,10 @@ class DiagnosisPipeline(BaseEstimator):
                 "amplitude_harmonics": _jsonable(self.amplitude_harmonics),
                 "severity_harmonics": _jsonable(self.severity_harmonics),
                 "phase_harmonics": _jsonable(self.phase_harmonics),
+                "severity_inputs": str(self.severity_inputs),
+                "phase_reference": str(self.phase_reference),
+                "severity_floor": None if self.severity_floor is None else float(self.severity_floor),
+                "reference_gain": float(self.reference_gain),
                 "threshold": float(self.threshold),
                 "signal_settings": _jsonable(self.signal_settings),
                 "stages": stages,
@@ -362,8 +573,14 @@ class DiagnosisPipeline(BaseEstimator):
             pipe = cls(amplitude_harmonics=tuple(meta["amplitude_harmonics"]),
                        severity_harmonics=None if sev is None else tuple(sev),
                        phase_harmonics=tuple(meta["phase_harmonics"]),
+                       # models saved before these options existed: the seed's behaviour
+                       severity_inputs=meta.get("severity_inputs", "harmonics"),
+                       phase_reference=meta.get("phase_reference", "none"),
+                       severity_floor=meta.get("severity_floor"),
+                       reference_gain=float(meta.get("reference_gain", 1.0)),
                        threshold=float(meta["threshold"]),
                        signal_settings=meta["signal_settings"])
+            pipe._check_options()
             for stage in _STAGES:
                 info = meta["stages"][stage]
                 Est = _STAGE_CLASSES[info["class"]]
@@ -376,6 +593,12 @@ class DiagnosisPipeline(BaseEstimator):
                 setattr(pipe, stage, clone(est))
                 setattr(pipe, stage + "_", est)
             pipe.n_harmonics_ = int(meta["n_harmonics"])
+            if pipe.phase_reference == "normal" or "baseline:points" in arrays:
+                pipe.baseline_points_ = np.asarray(arrays["baseline:points"], dtype=float)
+                pipe.baseline_ = (np.asarray(arrays["baseline:re"], dtype=float)
+                                  + 1j * np.asarray(arrays["baseline:im"], dtype=float))
+                if pipe.baseline_.shape != (pipe.baseline_points_.shape[0], pipe.n_harmonics_):
+                    raise ValueError("baseline arrays do not match the harmonics")
         except (KeyError, TypeError, ValueError, OSError) as e:
             raise ModelError(f"{where}: model files are incomplete or corrupt ({type(e).__name__}: "
                              f"{e})") from None

@@ -45,6 +45,34 @@ def severity_from_clearance_ratio(clearance_ratio):
     return float(s) if s.ndim == 0 else s
 
 
+def envelope_rms(amplitudes):
+    """RMS of the envelope's cycle harmonics: ``sqrt(sum_k A_k**2 / 2)``.
+
+    By Parseval this is the RMS about its mean of the synchronously averaged
+    squared envelope, band-limited to the harmonics given (one-sided
+    amplitudes, :func:`pistonslap.signal.two_cycle_harmonics`). One number
+    per recording that sums the impact energy over every harmonic: unlike a
+    single harmonic's amplitude it does not swing when the impacts move by a
+    few crank degrees, and it grows monotonically with the impacts.
+
+    Parameters
+    ----------
+    amplitudes : array-like, shape (n_harmonics,) or (n, n_harmonics)
+        Envelope harmonic amplitudes, (m/s^2)^2 for an accelerometer.
+
+    Returns
+    -------
+    float or ndarray, shape (n,)
+        In the unit of ``amplitudes``.
+    """
+    A = np.asarray(amplitudes, dtype=float)
+    if A.ndim not in (1, 2) or A.shape[-1] == 0:
+        raise ValueError(f"amplitudes: got shape {A.shape}; allowed: (n_harmonics,) or "
+                         "(n, n_harmonics) with n_harmonics >= 1")
+    r = np.sqrt(np.sum(A ** 2, axis=-1) / 2.0)
+    return float(r) if r.ndim == 0 else r
+
+
 def _per_row(name, value, n, *, positive=False):
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:

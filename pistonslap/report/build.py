@@ -15,9 +15,16 @@ NOTES = [
     "block wall thicknesses, combustion variation, running clearance - seen through a measurement "
     "chain). Agreement on them shows robustness to those differences, not a result on a real engine.",
     "Nothing from the test recordings reaches training, feature selection or scaling. The run-to-run "
-    "variation applied to the simulated features was measured on a separate calibration set: rig runs "
+    "variation applied to the simulated features, and the normal level MLP1's inputs are referenced "
+    "to (when the level reference is on), were measured on a separate calibration set: rig runs "
     "at normal clearance with their own seeds (fault state 'calibration_normal'), none of which is a "
     "test recording.",
+    "Design choices made after looking at these rig recordings (so their rig numbers are not a clean "
+    "held-out estimate of those choices): referencing MLP1's level and the PNN's phases to the normal "
+    "engine, the envelope-RMS input of MLP2, the severity floor at normal clearance and the smallest "
+    "MLP2 when its CV cannot hold out a case were kept among alternatives that did worse here "
+    "(shape-normalised or log amplitudes, random gain augmentation, crank-window energies, a normal-"
+    "clearance severity anchor); no parameter of them was fitted to the rig recordings.",
     "Only this report's scoring reads the test recordings' /truth, after the diagnosis is finished.",
 ]
 
@@ -169,7 +176,8 @@ def write_report(ctx: dict, out) -> dict:
         "n_cases": {"training": len(ctx["train_rows"]), "rig": len(rig), "calibration": len(ctx["calib_rows"])},
         "training": {k: tr[k] for k in ("n_base_cases", "n_variations", "n_rows", "amplitude_harmonics",
                                         "phase_harmonics", "hidden_size", "training_fit", "timings_s",
-                                        "amplitude_selection", "phase_selection")},
+                                        "amplitude_selection", "phase_selection")}
+                     | {k: tr[k] for k in ("severity_inputs", "phase_reference", "level_reference") if k in tr},
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
@@ -178,6 +186,40 @@ def write_report(ctx: dict, out) -> dict:
     from ..pipeline import _atomic_bytes
     _atomic_bytes(out / "index.html", _html(results).encode())
     return results
+
+
+def _level_note(tr) -> str:
+    lr = tr.get("level_reference")
+    if not lr or not lr.get("on"):
+        return "Level reference: off (MLP1 reads the recordings' amplitudes as they are)."
+    pts = ", ".join(f"{p['speed_rpm']:g} rpm/{p['load_Nm']:g} N m: {p['ratio']:.3g}" for p in lr["points"])
+    return (f"Level reference: MLP1 (and the PNN's normal-referenced phases) read the recordings' "
+            f"harmonics x {lr['gain']:.3g}, the simulated healthy engine's envelope RMS over that of "
+            f"the normal calibration recordings ({pts or 'no shared operating point, gain 1'}); "
+            "calibration recordings are separate runs, never the diagnosed ones. MLP2 reads "
+            "unreferenced amplitudes. For recordings of another engine or measuring chain: "
+            "pistonslap diagnose --calibration NORMAL.h5 ...")
+
+
+def _phase_note(tr) -> str:
+    if tr.get("phase_reference") == "normal":
+        return ("PNN input: phases of each recording's harmonics minus the simulated healthy engine's at "
+                "the nearest trained operating point (recordings first multiplied by the level-reference "
+                "gain), i.e. of what the slap adds to a normal engine; phase harmonics selected on the "
+                "same referenced training phases.")
+    return "PNN input: phases of the recordings' harmonics as they are (the seed)."
+
+
+def _severity_note(tr) -> str:
+    floor = (" Outputs below 1/6 (normal clearance, ratio 1) are reported as 1/6: a detected slap "
+             "cannot mean less clearance than normal.")
+    if tr.get("severity_inputs") == "envelope_rms":
+        return ("MLP2 input: the envelope's harmonic RMS sqrt(sum A_k^2 / 2) over all harmonics, "
+                "divided by load (one input per model)." + floor)
+    if "severity_inputs" in tr:
+        return (f"MLP2 inputs: amplitude harmonics {tr['amplitude_harmonics']}, divided by load "
+                "(the seed)." + floor)
+    return f"MLP2 inputs: amplitude harmonics {tr['amplitude_harmonics']}, divided by load (the seed)."
 
 
 def _html(R) -> str:
@@ -236,13 +278,16 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 {R['n_cases']['calibration']} separate calibration recordings. Block: <code>{_esc(R['block'])}</code>.</p>
 <ul>{notes}</ul>
 <h2>Targets</h2>{tgt_html}
-<h2>Stage 1: detection (MLP1, amplitude harmonics {tr['amplitude_harmonics']})</h2>{det_tab}
+<h2>Stage 1: detection (MLP1, amplitude harmonics {tr['amplitude_harmonics']})</h2>
+<p>{_esc(_level_note(tr))}</p>{det_tab}
 {fig('confusion_detection.png', 'detection confusion matrix (rows: truth)')}
 {fig('fig23_mlp1_outputs.png', 'Fig. 23 counterpart: MLP1 output case by case')}
-<h2>Stage 2: localization (PNN, phase harmonics {tr['phase_harmonics']})</h2>{loc_tab}
+<h2>Stage 2: localization (PNN, phase harmonics {tr['phase_harmonics']})</h2>
+<p>{_esc(_phase_note(tr))}</p>{loc_tab}
 {fig('confusion_localization.png', 'localization confusion matrix over the true slap cases')}
 {fig('pnn_outputs.png', 'PNN output case by case')}
-<h2>Stage 3: severity (MLP2 per speed and cylinder, linear output)</h2>{sev_tab}{by}
+<h2>Stage 3: severity (MLP2 per speed and cylinder, linear output)</h2>
+<p>{_esc(_severity_note(tr))}</p>{sev_tab}{by}
 {fig('fig24_mlp2_outputs.png', 'Fig. 24(a) counterpart: MLP2 output case by case')}
 <h2>Training</h2>
 <p>Hidden sizes chosen by cross-validated Eq. (6) (MLP1, PNN: variations of a case kept in one fold;

@@ -1,0 +1,177 @@
+"""Level and phase referencing, the envelope-RMS severity input and the severity floor."""
+import copy
+import json
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+
+from pistonslap.classifiers import (DiagnosisPipeline, ModelError, envelope_rms, reference_gain,
+                                    severity_from_clearance_ratio)
+from pistonslap.classifiers.diagnosis import excess_phases, nearest_point, normal_baseline
+from pistonslap.classifiers.synthetic import make_cases, make_grid
+from pistonslap.signal import two_cycle_harmonics
+
+
+@pytest.fixture(scope="module")
+def train():
+    return make_grid(seed=1)
+
+
+@pytest.fixture(scope="module")
+def referenced(train):
+    return DiagnosisPipeline(severity_inputs="envelope_rms", phase_reference="normal",
+                             severity_floor=1 / 6).fit(**train.fit_kwargs())
+
+
+def test_envelope_rms_is_the_rms_about_the_mean_of_the_cycle():
+    th = np.arange(1440) / 1440 * 2 * np.pi
+    x = 5.0 + 3.0 * np.cos(4 * th + 0.3) + 1.5 * np.sin(11 * th) + 0.5 * np.cos(37 * th - 1.0)
+    amp, _ = two_cycle_harmonics(x, 40)
+    assert envelope_rms(amp) == pytest.approx(np.std(x), rel=1e-9)
+    both = envelope_rms(np.vstack([amp, 2 * amp]))
+    np.testing.assert_allclose(both, [np.std(x), 2 * np.std(x)], rtol=1e-9)
+    with pytest.raises(ValueError, match="n_harmonics"):
+        envelope_rms(np.zeros((2, 3, 4)))
+
+
+def test_reference_gain_is_the_simulated_over_recorded_normal_level():
+    rng = np.random.default_rng(0)
+    sim = rng.uniform(1, 2, (3, 40))
+    pts = [(1500, 80), (2000, 80), (3000, 80)]
+    cal = np.vstack([sim[1] / 2.5, sim[1] / 2.5, sim[2] / 1.6])
+    g, per = reference_gain(sim, pts, cal, [(2000, 80), (2000, 80.0), (3000, 80)])
+    assert [p["ratio"] for p in per] == pytest.approx([2.5, 1.6])
+    assert g == pytest.approx(np.sqrt(2.5 * 1.6))          # geometric mean over points
+    assert per[0]["n_calibration"] == 2 and per[0]["n_sim"] == 1
+    g, per = reference_gain(sim, pts, cal[:1], [(2500, 80)])   # nothing shared: no referencing
+    assert (g, per) == (1.0, [])
+    with pytest.raises(ValueError, match="one"):
+        reference_gain(sim, pts[:2], cal, [(2000, 80)] * 3)
+
+
+def test_reference_gain_scales_the_detector_inputs_only(train):
+    base = DiagnosisPipeline(severity_inputs="envelope_rms").fit(**train.fit_kwargs())
+    quiet = make_cases([2000.0] * 4, [80.0] * 4, [3.0, 3.0, 6.0, 1.0], [1, 3, 2, 0])
+    A, P = quiet.amplitudes / 3.0, quiet.phases_deg   # an engine 3x quieter than the model
+    ref = copy.deepcopy(base).set_params(reference_gain=3.0)
+    np.testing.assert_allclose(ref.detect(A), base.detect(3.0 * A))
+    np.testing.assert_array_equal(ref.locate(P), base.locate(P))   # raw phases: gain-free
+    assert not np.allclose(ref.detect(A), base.detect(A))
+    # severity: the model's own scale, not referenced
+    np.testing.assert_array_equal(ref.rate(A, 2000.0, 80.0, [1, 3, 2, 1]),
+                                  base.rate(A, 2000.0, 80.0, [1, 3, 2, 1]))
+    with pytest.raises(ValueError, match="reference_gain"):
+        clone(base).set_params(reference_gain=0.0).fit(**train.fit_kwargs())
+
+
+def test_normal_baseline_and_excess_phases():
+    A = np.array([[2.0, 1.0], [4.0, 1.0], [1.0, 1.0]])
+    P = np.array([[0.0, 90.0], [0.0, 90.0], [180.0, 0.0]])
+    pts, B = normal_baseline(A, P, [2000.0, 2000.4, 3000.0], [80.0, 80.0, 80.0])
+    np.testing.assert_allclose(pts, [[2000, 80], [3000, 80]])
+    np.testing.assert_allclose(B[0], [3.0, 1j], atol=1e-12)
+    assert nearest_point(pts, [1500, 2600, 9000], [0, 80, 80]).tolist() == [0, 1, 1]
+    # a row equal to 2 x the baseline at 3000 rpm: excess = baseline, same phase;
+    # a row with only the baseline plus a small opposite part: phase flips
+    ex = excess_phases([[2.0, 2.0], [0.5, 1.0]], [[180.0, 0.0], [180.0, 0.0]], [3000.0] * 2,
+                       [80.0] * 2, pts, B)
+    np.testing.assert_allclose(ex[0], [180.0, 0.0], atol=1e-9)
+    assert abs(ex[1, 0]) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_phase_reference_locates_slap_of_an_engine_louder_than_the_model():
+    # toy engine with its normal pattern 3x the generator's; the test engine's normal is
+    # twice the model's (its calibration says: reference_gain 0.5) and its slaps are
+    # weak (1.5x). Raw phases of normal + slap then sit between the trained clusters;
+    # the excess over the referenced normal is the slap's own pattern, as in training
+    tr = make_grid(clearance_ratios=(3.0, 6.0), n_variations=2, seed=3)
+    cplx = lambda fs: fs.amplitudes * np.exp(1j * np.deg2rad(fs.phases_deg))
+    normal_of = lambda fs: cplx(make_cases(fs.speed_rpm, fs.load_Nm, np.ones(len(fs)),
+                                           np.zeros(len(fs), int)))
+    C = cplx(tr) + 2 * normal_of(tr)
+    kw = {**tr.fit_kwargs(), "amplitudes": np.abs(C), "phases_deg": np.angle(C, deg=True)}
+    te = make_cases([1500.0, 2000.0, 3000.0] * 4, [80.0] * 12, [1.5] * 12, np.repeat([1, 2, 3, 4], 3))
+    Ct = cplx(te) + 5 * normal_of(te)
+    args = (np.abs(Ct), np.angle(Ct, deg=True), te.speed_rpm, 80.0)
+    right = {}
+    for ref in ("none", "normal"):
+        p = DiagnosisPipeline(phase_reference=ref, phase_harmonics=(2, 3, 5, 7)).fit(**kw)
+        right[ref] = int(np.sum(p.set_params(reference_gain=0.5).stages(*args)["cylinder"]
+                                == te.cylinder))
+    assert right["normal"] == 12
+    assert right["none"] <= 6
+
+
+def test_envelope_rms_rater_and_floor(referenced, train):
+    te = make_cases([2000.0] * 4, [80.0] * 4, [3.0, 6.0, 8.0, 1.05], [1, 1, 1, 1])
+    st = referenced.stages(te.amplitudes, te.phases_deg, 2000.0, 80.0)
+    assert referenced.rater_.n_features_in_ == 1
+    sev = st["severity"]
+    assert sev[0] < sev[1] < sev[2]                      # monotone in clearance
+    assert sev[2] > 1.0                                  # 8x reads past the trained 6x
+    assert sev.min() >= 1 / 6
+    raw = clone(referenced).set_params(severity_floor=None).fit(**train.fit_kwargs())
+    r = raw.rate(te.amplitudes, 2000.0, 80.0, [1, 1, 1, 1])
+    np.testing.assert_allclose(np.maximum(r, 1 / 6), sev)
+    assert severity_from_clearance_ratio(1.0) == pytest.approx(1 / 6)
+    with pytest.raises(ValueError, match="severity_harmonics"):
+        clone(referenced).set_params(severity_harmonics=(1, 2)).fit(**train.fit_kwargs())
+    with pytest.raises(ValueError, match="severity_inputs"):
+        clone(referenced).set_params(severity_inputs="rms").fit(**train.fit_kwargs())
+    with pytest.raises(ValueError, match="phase_reference"):
+        clone(referenced).set_params(phase_reference="healthy").fit(**train.fit_kwargs())
+
+
+def test_locate_needs_amplitudes_with_phase_reference(referenced, train):
+    with pytest.raises(ValueError, match="needs amplitudes"):
+        referenced.locate(train.phases_deg[:3])
+    c = referenced.locate(train.phases_deg[:3], train.amplitudes[:3], train.speed_rpm[:3],
+                          train.load_Nm[:3])
+    assert c.shape == (3,)
+
+
+def test_referenced_model_round_trip_and_old_models_load(referenced, train, tmp_path):
+    pipe = clone(referenced).set_params(reference_gain=1.7).fit(**train.fit_kwargs())
+    d = pipe.save(tmp_path / "m")
+    loaded = DiagnosisPipeline.load(d)
+    args = (train.amplitudes[::7], train.phases_deg[::7], train.speed_rpm[::7], train.load_Nm[::7])
+    assert loaded.diagnose(*args) == pipe.diagnose(*args)
+    for k in ("severity_inputs", "phase_reference", "severity_floor", "reference_gain"):
+        assert loaded.get_params()[k] == pipe.get_params()[k]
+    np.testing.assert_array_equal(loaded.baseline_, pipe.baseline_)
+    # a model saved before these options existed loads with the seed's behaviour
+    seed = DiagnosisPipeline().fit(**train.fit_kwargs())
+    d2 = seed.save(tmp_path / "old")
+    meta = json.loads((d2 / "model.json").read_text())
+    for k in ("severity_inputs", "phase_reference", "severity_floor", "reference_gain"):
+        del meta[k]
+    (d2 / "model.json").write_text(json.dumps(meta))
+    old = DiagnosisPipeline.load(d2)
+    assert (old.severity_inputs, old.phase_reference, old.severity_floor, old.reference_gain) == (
+        "harmonics", "none", None, 1.0)
+    assert old.diagnose(*args) == seed.diagnose(*args)
+    # a referenced model whose baseline arrays are gone is refused
+    nobase = copy.deepcopy(seed)
+    del nobase.baseline_, nobase.baseline_points_
+    d3 = nobase.save(tmp_path / "broken")
+    m3 = json.loads((d3 / "model.json").read_text())
+    m3["phase_reference"] = "normal"
+    (d3 / "model.json").write_text(json.dumps(m3))
+    with pytest.raises(ModelError, match="incomplete or corrupt"):
+        DiagnosisPipeline.load(d3)
+
+
+def test_reference_gain_from_normal_recordings_of_another_engine(train):
+    pipe = DiagnosisPipeline().fit(**train.fit_kwargs())
+    normal = make_cases([1500.0, 2000.0, 2000.0], [80.0] * 3, [1.0] * 3, [0] * 3)
+    # an engine whose normal envelope is 2.5x weaker than the model's (sensor, path, clearance)
+    g, per = pipe.reference_gain_from(normal.amplitudes / 2.5, normal.speed_rpm, normal.load_Nm)
+    assert [(p["speed_rpm"], p["load_Nm"], p["n_calibration"]) for p in per] == [
+        (1500.0, 80.0, 1), (2000.0, 80.0, 2)]
+    assert g == pytest.approx(2.5, rel=0.05)    # the model's baseline is of varied rows
+    assert pipe.reference_gain_from(normal.amplitudes, 2500.0, 80.0) == (1.0, [])
+    nobase = copy.deepcopy(pipe)
+    del nobase.baseline_
+    with pytest.raises(ValueError, match="no normal baseline"):
+        nobase.reference_gain_from(normal.amplitudes, normal.speed_rpm, normal.load_Nm)
