@@ -1,11 +1,15 @@
-"""Benchmark of block model updating (run: ``python benchmarks/bench_fe_block_update.py [--quick]``).
+"""Benchmark of block model updating (run: ``python benchmarks/bench_fe_block_update.py [--quick] [--own-mesh] [--proof-only]``).
 
 1. Cost of one trial geometry: morphed re-assembly of the fixed mesh vs
    re-meshing + Exudyn FEM import at the same thicknesses (medians, ratio).
 2. The issue's proof: a 4-cylinder block with hidden side-wall and deck
-   thicknesses, seed 10-DOF wireframe, 2 % FRF noise, UFF-58 in, report out;
-   prints the recovered thicknesses and the correlation against the issue's
-   criteria. ``--quick`` runs the proof on a 2-cylinder block instead.
+   thicknesses, a triaxial grid of 90 accelerometer DOFs on both side walls
+   plus 4 shakers, 2 % FRF noise, random modal damping 0.8-2 %, UFF-58 in,
+   report out; prints the recovered thicknesses, their identifiability and
+   the correlation against the issue's criteria. The measured block shares
+   the updating model's mesh (morphed to the hidden thicknesses);
+   ``--own-mesh`` meshes it at its own thicknesses instead, which shows the
+   mesh's re-mesh scatter as model error. ``--quick``: 2-cylinder block.
 """
 from __future__ import annotations
 
@@ -58,15 +62,16 @@ def bench_trial_geometry(n_cyl=2):
     print(f"  30 modes (eigsh)      {t_e:6.2f} s   (eigen-solve dominates an evaluation)")
 
 
-def bench_proof(n_cyl):
+def bench_proof(n_cyl, truth_mesh="shared"):
     from pistonslap.fe_block.update_proof import run_proof
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         d = run_proof(tmp, n_cylinders=n_cyl, n_modes_truth=70 if n_cyl == 4 else 45,
-                      log=lambda s: print("  " + s))
+                      truth_mesh=truth_mesh, log=lambda s: print("  " + s))
         wall = time.perf_counter() - t0
-    print(f"[proof, {n_cyl}-cyl block] wall {wall:.0f} s (simulate {d['simulate_s']:.0f} s, "
+    print(f"[proof, {n_cyl}-cyl block, truth mesh {truth_mesh}, {d['layout']} wireframe "
+          f"{d['frf']['n_out']}x{d['frf']['n_in']}] wall {wall:.0f} s (simulate {d['simulate_s']:.0f} s, "
           f"identify {d['identify_s']:.1f} s, fit {d['seconds']:.0f} s, {len(d['history']) - 1} iterations)")
     for n, h, s, f, e in zip(d["parameters"], d["hidden"].values(), d["p_start"], d["p_final"],
                              d["errors_pct"].values()):
@@ -79,6 +84,16 @@ def bench_proof(n_cyl):
               f"max |df| {a['max_abs_df_pct']:.2f} %, min MAC {a['min_mac']:.3f}")
     print("  pairs after: " + "; ".join(f"{p['f_test']:.0f}/{p['f_fe']:.0f} Hz MAC {p['mac']:.2f}"
                                       for p in d["after"]["pairs"]))
+    idf, scr = d["identifiability"], d["screening"]
+    lev0 = dict(zip(scr["parameters"], scr["leverage_pct_per_pct"]))
+    print("  identifiability (leverage = RMS % frequency change per 1 % parameter over the paired modes):")
+    for k, n in enumerate(idf["parameters"]):
+        sd = idf["std_pct"][k]
+        print(f"    {n:22s} {'updated' if idf['fitted'][k] else 'not updated':11s} leverage start "
+              f"{lev0.get(n, float('nan')):.3f} solution {idf['leverage_pct_per_pct'][k]:.3f}"
+              + (f", 1 sigma {sd:.2f} % ({idf['rating'][k]})" if sd is not None else ""))
+    print(f"    singular values {', '.join(f'{v:.3f}' for v in idf['singular_values'])}, condition "
+          f"{idf['condition']:.2f}, residual RMS {idf['residual_rms_pct']:.3f} %")
     for k, v in d["criteria"].items():
         print(f"  criterion {k:32s} {'PASS' if v else 'FAIL'}")
 
@@ -86,5 +101,6 @@ def bench_proof(n_cyl):
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
     print("machine: 2 shared cores, loaded by other sessions; times are noisy")
-    bench_trial_geometry()
-    bench_proof(2 if quick else 4)
+    if "--proof-only" not in sys.argv:
+        bench_trial_geometry()
+    bench_proof(2 if quick else 4, "own" if "--own-mesh" in sys.argv else "shared")

@@ -114,23 +114,65 @@ def test_morph_matches_exudyn_matrices_and_sensitivities():
         mb.matrices(mb.p0 * np.array([2.0, 1.0]))
 
 
+def test_identifiability_flags_an_invisible_parameter():
+    from pistonslap.fe_block.updating import identifiability, select_parameters
+
+    rng = np.random.default_rng(0)
+    n = 20
+    strong = rng.uniform(0.05, 0.15, n)            # % per %, like the side wall
+    weak = 1e-4 * rng.standard_normal(n)           # a field the modes do not see
+    twin = 2.0 * strong + 1e-5 * rng.standard_normal(n)  # collinear with the first
+    J = np.column_stack([strong, weak, twin])
+    r = 1e-3 * rng.standard_normal(n)
+    d = identifiability(J[:, :2], ["a", "b"], r)
+    assert d["rating"][0] == "determined" and d["rating"][1] == "not determined"
+    sig = np.sqrt(np.sum(r ** 2) / (n - 2))
+    assert d["std_pct"][0] == pytest.approx(100 * sig * np.sqrt(np.linalg.inv(J[:, :2].T @ J[:, :2])[0, 0]))
+    assert d["singular_values"][1] < 1e-2 * d["singular_values"][0]
+    assert d["leverage_pct_per_pct"][0] == pytest.approx(np.sqrt(np.mean(strong ** 2)))
+    # the collinear pair is ill-conditioned; automatic selection keeps one of them only
+    assert identifiability(J[:, [0, 2]], ["a", "c"], r)["condition"] > 1e3
+    assert select_parameters(J, ["a", "b", "c"]) in (["a"], ["c"])
+    # screening without residuals: leverage only, no ratings; unfitted names get none
+    d = identifiability(J, ["a", "b", "c"], fitted=[True, False, False])
+    assert "rating" not in d and len(d["singular_values"]) == 1
+
+
+def test_grid_wireframe_and_shared_mesh_truth_checks():
+    from pistonslap.fe_block.geometry import outer_half_width
+    from pistonslap.fe_block.updating import surface_grid_wireframe
+
+    cfg = BlockConfig(name="slice", mesh=MESH, accelerometers=())
+    rp, rd, rn, ip, idr, inn = surface_grid_wireframe(cfg, BORE, SPACING, 4)
+    assert len(rp) == 2 * 5 * 3 * 3 + 4 and len(ip) == 4 and len(set(rn)) == len(rn)
+    assert np.allclose(np.abs(rp[:, 0]), outer_half_width(cfg, BORE))
+    assert np.allclose(np.linalg.norm(rd, axis=1), 1.0)
+    assert np.allclose(np.abs(idr[:, 0]), 1.0)  # shakers drive normal to the walls
+    with pytest.raises(ConfigError, match="axes"):
+        surface_grid_wireframe(cfg, BORE, SPACING, 4, axes="xw")
+    with pytest.raises(ConfigError, match="n_references"):
+        surface_grid_wireframe(cfg, BORE, SPACING, 4, n_references=3)
+    # a truth sharing the model's mesh can only differ in morphable fields
+    other = replace(cfg, geometry=replace(cfg.geometry, liner_thickness=0.008))
+    with pytest.raises(ConfigError, match="liner_thickness"):
+        simulate_measured_frf(other, BORE, SPACING, 1, mesh_from=cfg)
+
+
 @pytest.mark.slow
 def test_full_proof_four_cylinders(tmp_path):
-    """The issue's proof: 4-cylinder block, side wall +9 % and deck -8 % hidden, seed wireframe,
-    2 % FRF noise, UFF-58 file in, report out (3-6 min on the shared machine).
+    """The issue's proof: 4-cylinder block, side wall +9 % and deck -8 % hidden, 94 x 4
+    accelerances (triaxial grid on both side walls, 4 shakers), 2 % noise, random modal
+    damping, UFF-58 in, report out (about 5 min on the loaded shared machine).
 
-    Met: the frequency criteria. Not met (measured, see the benchmark): the
-    thicknesses within 2 % and MAC >= 0.9 for every test mode -- the deck
-    moves the 400-4000 Hz modes by < 0.06 % per 1 % of thickness, below the
-    0.1-0.3 % by which a block re-meshed at other thicknesses differs from
-    the morphed one, and close modes on 10 DOFs mix.
+    The measured block shares the updating model's mesh (see :mod:`update_proof`:
+    the coarse mesh's own re-mesh scatter, 0.4 % mean, would otherwise swamp the
+    thicknesses' 0.05-0.08 % per 1 % leverage).
     """
     from pistonslap.fe_block.update_proof import run_proof
 
     data = run_proof(tmp_path, log=lambda s: None)
     a = data["after"]
-    assert a["n_pairs"] >= 12
-    assert a["mean_abs_df_pct"] <= 2.0 and a["max_abs_df_pct"] <= 5.0
-    assert a["mean_abs_df_pct"] < data["before"]["mean_abs_df_pct"]
-    if not (data["criteria"]["thickness within 2 %"] and data["criteria"]["min MAC >= 0.9"]):
-        pytest.xfail(f"issue criteria not met: thickness errors {data['errors_pct']}, min MAC {a['min_mac']:.2f}")
+    assert all(data["criteria"].values()), (data["criteria"], data["errors_pct"], a)
+    assert a["n_pairs"] >= 18 and a["mean_abs_df_pct"] < data["before"]["mean_abs_df_pct"]
+    assert all(r == "determined" for r, f in zip(data["identifiability"]["rating"],
+                                                 data["identifiability"]["fitted"]) if f)

@@ -102,8 +102,10 @@ def _chain(n=8, seed=3):
     return np.sqrt(w2) / (2 * np.pi), phi
 
 
-def test_identify_modes_on_a_known_system():
-    pytest.importorskip("sdypy.EMA")
+@pytest.mark.parametrize("method", ["plscf", "lscf"])
+def test_identify_modes_on_a_known_system(method):
+    if method == "lscf":
+        pytest.importorskip("sdypy.EMA")
     from pistonslap.fe_block.frf import mac
     from pistonslap.fe_block.modal_id import identify_modes
     from pistonslap.fe_block.updating import modal_accelerance
@@ -118,7 +120,7 @@ def test_identify_modes_on_a_known_system():
     frf = FRFSet(freq, H, np.zeros((len(f_n), 3)), np.tile([1.0, 0, 0], (len(f_n), 1)), np.zeros((2, 3)),
                  [[1.0, 0, 0]] * 2)
     band = (0.8 * f_n.min(), 1.05 * f_n.max())
-    est = identify_modes(frf, *band)
+    est = identify_modes(frf, *band, method=method)
     assert len(est) == len(f_n)
     assert np.allclose(est.freq_hz, f_n, rtol=3e-3)
     assert np.allclose(est.damping, zeta, rtol=0.25)
@@ -126,3 +128,29 @@ def test_identify_modes_on_a_known_system():
     assert np.diag(mac(est.residue_vectors, true_res)).min() > 0.98
     # residues come out mass-normalised (phi_o phi_i), not just in pattern
     assert np.allclose(est.residues[1, 0], (out[1] * inp[0]), rtol=0.1, atol=0.02 * np.abs(out).max() ** 2)
+
+
+def test_plscf_separates_modes_closer_than_their_bandwidth():
+    """Two modes 0.4 % apart at 1-1.5 % damping (half-power bands overlap), driven
+    differently by two references: the poly-reference path finds both with their
+    own shapes; one pole with free residues could not."""
+    from pistonslap.fe_block.frf import mac
+    from pistonslap.fe_block.modal_id import identify_modes
+    from pistonslap.fe_block.updating import modal_accelerance
+
+    rng = np.random.default_rng(5)
+    f_n = np.array([620.0, 1000.0, 1004.0, 1530.0])
+    zeta = np.array([0.012, 0.010, 0.014, 0.011])
+    n_out = 12
+    out = rng.standard_normal((n_out, 4))
+    inp = np.array([[1.0, 0.9, 0.2, 0.7], [0.6, 0.15, 1.0, -0.8]])
+    freq = np.arange(0.0, 2200.0, 2.0)
+    H = modal_accelerance(freq, f_n, zeta, out, inp)
+    H = H + 0.02 * np.abs(H) / np.sqrt(2) * (rng.standard_normal(H.shape) + 1j * rng.standard_normal(H.shape))
+    frf = FRFSet(freq, H, np.zeros((n_out, 3)), np.tile([1.0, 0, 0], (n_out, 1)), np.zeros((2, 3)),
+                 [[1.0, 0, 0]] * 2)
+    est = identify_modes(frf, 500.0, 1700.0)
+    assert len(est) == 4, est.freq_hz
+    assert np.allclose(est.freq_hz, f_n, rtol=1e-3)
+    true_res = (out[:, None, :] * inp[None, :, :]).reshape(-1, 4)
+    assert np.diag(mac(est.residue_vectors, true_res)).min() > 0.95

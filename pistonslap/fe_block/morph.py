@@ -132,11 +132,8 @@ class MorphableBlock:
         # morph fields interpolated into an order-2 vector space on the mesh
         self._defspace = ngs.VectorH1(self.mesh, order=config.mesh.order)
         self._deform = ngs.GridFunction(self._defspace)
-        self._fields = []
-        for p in self.parameters:
-            gf = ngs.GridFunction(self._defspace)
-            gf.Set(_MorphCF(p, config, bore, ngs))
-            self._fields.append(gf.vec.FV().NumPy().copy())
+        self._field_vecs = {}
+        self._fields = [self._field(p) for p in self.parameters]
         self._node_fields = np.stack([morph_field(p, config, bore, self.nodes0) for p in self.parameters])
         self.build_seconds = time.perf_counter() - t0
         self._cache = {}
@@ -147,11 +144,27 @@ class MorphableBlock:
         dp = np.asarray(p, float) - self.p0
         return self.nodes0 + np.tensordot(dp, self._node_fields, axes=1)
 
-    def matrices(self, p) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """Clamped (K, M) on the free DOFs (interleaved), morphed to ``p`` (m)."""
+    def _field(self, name: str) -> np.ndarray:
+        """Coefficients of the morph field of ``name`` in the deformation space (cached)."""
         import ngsolve as ngs
 
-        key = tuple(np.round(np.asarray(p, float), 12))
+        if name not in self._field_vecs:
+            if name not in MORPH_PARAMETERS:
+                raise ConfigError("parameters", name, "one of " + ", ".join(MORPH_PARAMETERS))
+            gf = ngs.GridFunction(self._defspace)
+            gf.Set(_MorphCF(name, self.config, self.bore, ngs))
+            self._field_vecs[name] = gf.vec.FV().NumPy().copy()
+        return self._field_vecs[name]
+
+    def matrices(self, p, extra=None) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """Clamped (K, M) on the free DOFs (interleaved), morphed to ``p`` (m).
+
+        ``extra = (name, dv)``: also change the morphable geometry field ``name``
+        (not necessarily one of the updated parameters) by ``dv`` m.
+        """
+        import ngsolve as ngs
+
+        key = tuple(np.round(np.asarray(p, float), 12)) + ((extra[0], round(float(extra[1]), 12)) if extra else ())
         if key in self._cache:
             return self._cache[key]
         self._check(p)
@@ -160,6 +173,8 @@ class MorphableBlock:
         vec[:] = 0.0
         for d, f in zip(dp, self._fields):
             vec += d * f
+        if extra:
+            vec += float(extra[1]) * self._field(extra[0])
         self.mesh.SetDeformation(self._deform)
         try:
             with ngs.TaskManager():
@@ -227,18 +242,27 @@ class MorphableBlock:
         res = _residual(K, M, w2, phi)
         return ModalResult(np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi), phi, res, time.perf_counter() - t0)
 
-    def frequency_sensitivity(self, p, result: ModalResult, rel_step: float = 1e-3) -> np.ndarray:
-        """d f_i / d p_k (Hz/m), shape (m, n_params), from the eigenvalue derivative
-        phi^T (dK - lambda dM) phi with dK, dM by a forward difference of the assembly."""
+    def frequency_sensitivity(self, p, result: ModalResult, rel_step: float = 1e-3,
+                              names=None) -> np.ndarray:
+        """d f_i / d q_k (Hz/m), shape (m, n_names), from the eigenvalue derivative
+        phi^T (dK - lambda dM) phi with dK, dM by a forward difference of the assembly.
+
+        ``names``: morphable geometry fields to differentiate (default the updated
+        parameters); others than those are screened at ``p`` without being updated.
+        """
         p = np.asarray(p, float)
+        names = self.parameters if names is None else tuple(names)
         K, M = self.matrices(p)
         lam = (2 * np.pi * result.freq_hz) ** 2
-        out = np.zeros((len(lam), len(p)))
-        for k in range(len(p)):
-            h = rel_step * self.p0[k]
-            pk = p.copy()
-            pk[k] += h
-            K1, M1 = self.matrices(pk)
+        out = np.zeros((len(lam), len(names)))
+        for k, name in enumerate(names):
+            h = rel_step * getattr(self.config.geometry, name)
+            if name in self.parameters:
+                pk = p.copy()
+                pk[self.parameters.index(name)] += h
+                K1, M1 = self.matrices(pk)
+            else:
+                K1, M1 = self.matrices(p, extra=(name, h))
             dK, dM = (K1 - K) / h, (M1 - M) / h
             phi = result.shapes
             dlam = np.einsum("ij,ij->j", phi, dK @ phi) - lam * np.einsum("ij,ij->j", phi, dM @ phi)

@@ -99,6 +99,36 @@ def _pairs_rows(d):
              f"{p['mac']:.3f}", f"{100 * p['zeta_test']:.2f}") for p in d["pairs"]]
 
 
+def identifiability_html(screen: dict, ident: dict) -> list:
+    """HTML parts: per-parameter leverage (start and solution), 1-sigma and rating,
+    singular values and condition of the fitted set."""
+    if not ident:
+        return []
+    names = ident["parameters"]
+    lev0 = dict(zip(screen.get("parameters", []), screen.get("leverage_pct_per_pct", [])))
+    std = ident.get("std_pct") or [None] * len(names)
+    rating = ident.get("rating") or [None] * len(names)
+    rows = []
+    for k, n in enumerate(names):
+        rows.append((n, "yes" if ident["fitted"][k] else "no",
+                     f"{lev0[n]:.3f}" if n in lev0 else "-", f"{ident['leverage_pct_per_pct'][k]:.3f}",
+                     f"{ident['max_sensitivity_pct_per_pct'][k]:.3f}",
+                     "-" if std[k] is None else f"{std[k]:.2f}", rating[k] or "-"))
+    sv = ", ".join(f"{v:.3g}" for v in ident["singular_values"])
+    return ["<h2>Identifiability</h2>",
+            "<p>Leverage: RMS over the paired modes of the % frequency change per 1 % change of the "
+            "parameter (max: the most sensitive mode). Update a parameter only where its leverage, "
+            "times the accuracy wanted, clearly exceeds the frequency scatter the model cannot explain "
+            "(<code>--parameters auto</code> picks them by leverage). 1 sigma = residual RMS "
+            f"({ident.get('residual_rms_pct', float('nan')):.3f} %) through (J^T J)^-1 of the fitted set.</p>",
+            _table(("parameter", "updated", "leverage at start", "leverage at solution", "max |S|",
+                    "1 sigma (%)", "rating"), rows),
+            f"<p>Singular values of the fitted sensitivity matrix J (relative frequency per relative "
+            f"parameter, {ident['n_pairs']} pairs): {sv}; condition {ident['condition']:.3g}. "
+            "A singular value near zero means a parameter combination the measured modes do not "
+            "determine.</p>"]
+
+
 def write_update_report(out: Path, *, frf: FRFSet, test: ModalEstimate, res: UpdateResult,
                         block_name: str, updated_yaml: Path, zeta_fe: float, extra: dict) -> dict:
     """Write ``report.json``, ``mac_before.png``, ``mac_after.png``, ``frf_overlay.png``,
@@ -113,6 +143,7 @@ def write_update_report(out: Path, *, frf: FRFSet, test: ModalEstimate, res: Upd
                 test_modes=[dict(i=i, f_hz=float(f), zeta=float(z)) for i, (f, z) in
                             enumerate(zip(test.freq_hz, test.damping))],
                 before=before, after=after, history=res.history, seconds=res.seconds,
+                screening=res.screening, identifiability=res.identifiability,
                 updated_yaml=str(updated_yaml), frf=dict(n_out=frf.n_out, n_in=frf.n_in,
                                                          f_max_hz=float(frf.freq_hz[-1]),
                                                          description=frf.description), **extra)
@@ -136,6 +167,7 @@ def write_update_report(out: Path, *, frf: FRFSet, test: ModalEstimate, res: Upd
              f"fit {res.seconds:.0f} s, {len(res.history) - 1} iterations.</p>",
              "<h2>Parameters</h2>", _table(("parameter", "start (mm)", "updated (mm)", "change %"), par_rows),
              f"<p>Updated block YAML: <code>{html.escape(str(updated_yaml))}</code></p>"]
+    parts += identifiability_html(res.screening, res.identifiability)
     for tag, d in (("after", after), ("before", before)):
         parts += [f"<h2>Paired modes {tag} updating ({d['band_hz'][0]:.0f}-{d['band_hz'][1]:.0f} Hz)</h2>",
                   f"<p>mean |delta f| {d['mean_abs_df_pct']:.2f} %, max |delta f| {d['max_abs_df_pct']:.2f} %, "

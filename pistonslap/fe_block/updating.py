@@ -7,9 +7,15 @@ the relative frequency errors of the paired modes in the band, with exact
 eigenvalue derivatives through the morphed assembly. The mesh is never
 rebuilt, so the objective is smooth in the parameters.
 
-Also here: the seed's measurement wireframe and a "measured" FRF simulator
-(a separately meshed block with hidden thicknesses, modal damping and noise)
-for proofs and tests.
+Identifiability: :func:`identifiability` rates every parameter from the
+sensitivity matrix of the paired modes (leverage, singular values, 1-sigma
+from the residual scatter); :func:`select_parameters` chooses the updated
+set by leverage (``update-block --parameters auto``).
+
+Also here: test wireframes (the seed's 10 DOFs; a triaxial grid on both
+side walls with 4 shakers) and a "measured" FRF simulator (a block with
+hidden thicknesses, meshed on its own or sharing the model's mesh, modal
+damping and noise) for proofs and tests.
 """
 from __future__ import annotations
 
@@ -60,6 +66,57 @@ def seed_wireframe(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_cyl
     dirs += ref_dirs
     names += [n + "_drive" for n in ref_names]
     return (np.array(pts), np.array(dirs), names, np.array(ref_pts), np.array(ref_dirs), ref_names)
+
+
+def surface_grid_wireframe(cfg: BlockConfig, bore: float, cylinder_spacing: float, n_cylinders: int,
+                           heights_m=(0.19, 0.10, 0.0), n_stations: int | None = None,
+                           axes: str = "xyz", n_references: int = 4):
+    """A modal-test layout: triaxial accelerometers on a grid over both outer side walls.
+
+    ``n_stations`` (default ``n_cylinders + 1``) positions along z from one end
+    to the other, at each of ``heights_m`` (m), on the major (+x) and minor (-x)
+    wall, one response per axis in ``axes``; plus ``n_references`` (2 or 4)
+    shaker (driving) points normal to the walls, as references and as
+    responses along x: the two of :func:`seed_wireframe` and, with 4, their
+    mirror images (minor side mid-jacket at the last cylinder, major side skirt
+    between the first two), so every mode is driven from some reference.
+    Ten DOFs all along x (the seed's) leave close modes mixed; a grid with
+    in-plane directions tells bending, torsion and panel modes apart.
+    Same return tuple as :func:`seed_wireframe`.
+    """
+    if not axes or any(a not in "xyz" for a in axes) or len(set(axes)) != len(axes):
+        raise ConfigError("axes", axes, "distinct letters from 'xyz'")
+    n_st = n_cylinders + 1 if n_stations is None else int(n_stations)
+    check_range("n_stations", n_st, 2)
+    xo = outer_half_width(cfg, bore)
+    g = cfg.geometry
+    for y in heights_m:
+        check_range("heights_m", y, g.skirt_bottom, g.deck_height, lo_open=True, hi_open=True)
+    z0, z1 = block_extent_z(cfg, cylinder_spacing, n_cylinders)
+    margin = min(0.03, 0.25 * (z1 - z0))
+    pts, dirs, names = [], [], []
+    for side, s in (("major", 1.0), ("minor", -1.0)):
+        for iz, z in enumerate(np.linspace(z0 + margin, z1 - margin, n_st)):
+            for y in heights_m:
+                for a in axes:
+                    d = np.zeros(3)
+                    d["xyz".index(a)] = s if a == "x" else 1.0
+                    pts.append((s * xo, y, z))
+                    dirs.append(d)
+                    names.append(f"{side}{iz + 1}_y{1e3 * y:.0f}_{a}")
+    check_range("n_references", n_references, 2, 4)
+    if n_references not in (2, 4):
+        raise ConfigError("n_references", n_references, "2 or 4")
+    *_, ref_pts, ref_dirs, ref_names = seed_wireframe(cfg, bore, cylinder_spacing, n_cylinders)
+    if n_references == 4:
+        mirror = np.array([-1.0, 1.0, 1.0])
+        ref_pts = np.vstack([ref_pts, ref_pts * mirror])
+        ref_dirs = np.vstack([ref_dirs, ref_dirs * mirror])
+        ref_names = ref_names + ["shaker_minor_jacket", "shaker_major_skirt"]
+    pts += list(map(tuple, ref_pts))
+    dirs += list(ref_dirs)
+    names += [n + "_drive" for n in ref_names]
+    return (np.array(pts), np.array(dirs), names, ref_pts, ref_dirs, ref_names)
 
 
 def onto_walls(cfg: BlockConfig, bore: float, points) -> np.ndarray:
@@ -163,6 +220,77 @@ def correlate(test: ModalEstimate, fe: FEModes, band_hz=(400.0, 4000.0), *, min_
 
 # ----------------------------------------------------------------------------- updating
 
+def relative_jacobian(S, pairs, p_ref) -> np.ndarray:
+    """d(f_FE/f_test)/d(p/p_ref) (n_pairs, k): frequency change per relative parameter
+    change, from ``S`` (m_FE, k) Hz/m and the pairs' FE mode indices."""
+    return np.array([S[pp["fe"]] / pp["f_test"] for pp in pairs]).reshape(len(pairs), -1) \
+        * np.asarray(p_ref, float)[None, :]
+
+
+def identifiability(J, names, residuals=None, *, fitted=None, determined_pct: float = 1.0,
+                    weak_pct: float = 5.0) -> dict:
+    """How well the paired frequencies determine each parameter (plain data for the report).
+
+    J : (n, k) relative Jacobian (:func:`relative_jacobian`); names : k names;
+    residuals : (n,) relative frequency misfits at the solution (their RMS is the
+    frequency scatter the model cannot explain; ``None`` = not known yet);
+    fitted : (k,) bools, the parameters the fit updates (default all).
+
+    Returns ``leverage`` (RMS over the pairs of the % frequency change per 1 %
+    parameter change; max too), the singular values of the fitted columns
+    (``J``, not normalised; a singular value near zero = a parameter combination
+    the modes do not see), the condition number, and per fitted parameter the
+    1-sigma relative uncertainty ``sigma_r * sqrt(diag((J^T J)^-1))`` with
+    ``sigma_r`` the residual RMS, rated "determined" (<= ``determined_pct``),
+    "weak" (<= ``weak_pct``) or "not determined".
+    """
+    J = np.asarray(J, float).reshape(-1, len(names))
+    fitted = np.ones(len(names), bool) if fitted is None else np.asarray(fitted, bool)
+    n = J.shape[0]
+    lev = np.sqrt(np.mean(J ** 2, axis=0)) if n else np.zeros(len(names))
+    mx = np.max(np.abs(J), axis=0) if n else np.zeros(len(names))
+    Jf = J[:, fitted]
+    sv = np.linalg.svd(Jf, compute_uv=False) if n and Jf.size else np.zeros(0)
+    cond = float(sv[0] / sv[-1]) if len(sv) and sv[-1] > 0 else float("inf")
+    out = dict(parameters=list(names), fitted=fitted.tolist(), n_pairs=int(n),
+               leverage_pct_per_pct=lev.tolist(), max_sensitivity_pct_per_pct=mx.tolist(),
+               singular_values=sv.tolist(), condition=cond)
+    if residuals is not None and n > Jf.shape[1]:
+        r = np.asarray(residuals, float)
+        sig = float(np.sqrt(np.sum(r ** 2) / (n - Jf.shape[1])))
+        if len(sv) and sv[-1] > 1e-6 * sv[0]:
+            std_f = 100 * sig * np.sqrt(np.clip(np.diag(np.linalg.inv(Jf.T @ Jf)), 0, None))
+        else:  # rank deficient: some combination is invisible
+            std_f = np.full(Jf.shape[1], np.inf)
+        std = [None] * len(names)
+        rating = [None] * len(names)
+        for k, sd in zip(np.where(fitted)[0], std_f):
+            std[k] = float(sd)
+            rating[k] = "determined" if sd <= determined_pct else "weak" if sd <= weak_pct else "not determined"
+        out.update(residual_rms_pct=100 * sig, std_pct=std, rating=rating)
+    return out
+
+
+def select_parameters(J, names, *, min_leverage: float = 0.02) -> list:
+    """Names to update, chosen for identifiability from the relative Jacobian ``J`` (n, k).
+
+    Greedy: candidates by decreasing leverage (RMS column); one is added when
+    the set's weakest direction, ``s_min / sqrt(n)`` (RMS % frequency change per
+    1 % along the least visible parameter combination), stays >= ``min_leverage``.
+    """
+    J = np.asarray(J, float)
+    n = max(J.shape[0], 1)
+    order = np.argsort(-np.sqrt(np.mean(J ** 2, axis=0)))
+    chosen = []
+    for k in order:
+        trial = chosen + [int(k)]
+        if J.shape[0] >= len(trial):
+            smin = np.linalg.svd(J[:, trial], compute_uv=False)[-1] / np.sqrt(n)
+            if smin >= min_leverage:
+                chosen = trial
+    return [names[k] for k in sorted(chosen)]
+
+
 @dataclass
 class UpdateResult:
     parameters: tuple
@@ -174,6 +302,8 @@ class UpdateResult:
     fe_after: FEModes
     history: list = field(default_factory=list)
     seconds: float = 0.0
+    screening: dict = field(default_factory=dict)       # candidates' identifiability at the start
+    identifiability: dict = field(default_factory=dict)  # fitted (and candidates) at the solution
 
     def updated_config(self, cfg: BlockConfig) -> BlockConfig:
         geo = replace(cfg.geometry, **{n: float(v) for n, v in zip(self.parameters, self.p_final)})
@@ -183,15 +313,23 @@ class UpdateResult:
 def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_hz=(400.0, 4000.0),
                  n_modes: int | None = None, max_iter: int = 12, min_mac: float = 0.6,
                  fit_mac: float = 0.8, robust_scale: float = 0.005, step_tol: float = 2e-4,
-                 max_step: float = 0.15, verbose=None) -> UpdateResult:
-    """Fit ``mb.parameters`` so the paired FE frequencies match the test frequencies.
+                 max_step: float = 0.15, select: str | list | tuple = "all", min_leverage: float = 0.02,
+                 screen: bool = True, verbose=None) -> UpdateResult:
+    """Fit parameters of ``mb`` so the paired FE frequencies match the test frequencies.
 
     Pairs: test modes in ``band_hz`` with MAC >= ``min_mac`` (re-paired at every
     iterate). Residuals: ``f_FE / f_test - 1`` of the pairs with MAC >=
     ``fit_mac``, under a soft-L1 loss of scale ``robust_scale`` (IRLS weights).
     Levenberg-Marquardt in parameters relative to the start; steps limited to
     ``max_step`` (relative).
+
+    ``select``: ``"all"`` updates every parameter of ``mb``; ``"auto"`` picks
+    them by :func:`select_parameters` (``min_leverage``) from the start pairs;
+    a list names them (the others stay at the start). ``screen``: also report
+    the leverage of every morphable geometry field at the start and the end.
     """
+    from .morph import MORPH_PARAMETERS
+
     check_range("min_mac", min_mac, 0.0, 1.0)
     check_positive("max_iter", max_iter)
     t0 = time.perf_counter()
@@ -200,6 +338,8 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
     if n_modes is None:
         n_modes = int(max(12, 1.6 * len(test) + 6))
     p0 = mb.p0.copy()
+    names_all = tuple(mb.parameters) + tuple(n for n in MORPH_PARAMETERS if n not in mb.parameters)
+    ref_all = np.array([getattr(mb.config.geometry, n) for n in names_all])
 
     def evaluate(p):
         fe = fe_modes_on(mb, p, rows_out, rows_in, n_modes)
@@ -223,17 +363,40 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
     p = p0.copy()
     fe, cor = evaluate(p)
     fe_before, cor_before = fe, cor
+    if not fit_pairs(cor):
+        raise ConfigError("FRF", "no test mode pairs with an FE mode",
+                          f"MAC >= {fit_mac} for some mode in {band_hz} Hz")
+    S_all = mb.frequency_sensitivity(p, fe.modal, names=names_all if screen else None)
+    J_all = relative_jacobian(S_all, fit_pairs(cor), ref_all[:S_all.shape[1]])
+    if isinstance(select, str) and select == "auto":
+        active_names = select_parameters(J_all[:, :len(p0)], list(mb.parameters), min_leverage=min_leverage)
+        if not active_names:
+            raise ConfigError("parameters", list(mb.parameters),
+                              f"one whose leverage on the paired modes is >= {min_leverage} % per %")
+    elif isinstance(select, str) and select == "all":
+        active_names = list(mb.parameters)
+    else:
+        active_names = list(select)
+        for n in active_names:
+            if n not in mb.parameters:
+                raise ConfigError("select", n, "one of " + ", ".join(mb.parameters))
+    act = np.array([mb.parameters.index(n) for n in active_names])
+    screening = {}
+    if screen:
+        screening = identifiability(J_all, names_all, fitted=[n in active_names for n in names_all])
     r = residuals(cor)
     cost = robust_cost(r)
     lam = 1e-3
-    history = [dict(iter=0, p=p.tolist(), cost=cost, **cor.summary())]
+    history = [dict(iter=0, p=p[act].tolist(), cost=cost, **cor.summary())]
+    S = S_all[:, :len(p0)]
     for it in range(1, max_iter + 1):
         pairs = fit_pairs(cor)
         if not pairs:
             raise ConfigError("FRF", "no test mode pairs with an FE mode",
                               f"MAC >= {fit_mac} for some mode in {band_hz} Hz")
-        S = mb.frequency_sensitivity(p, fe.modal)  # (m, k) Hz/m
-        J = np.array([S[pp["fe"]] / pp["f_test"] for pp in pairs]) * p0[None, :]  # per relative change
+        if it > 1:
+            S = mb.frequency_sensitivity(p, fe.modal)  # (m, k) Hz/m
+        J = relative_jacobian(S[:, act], pairs, p0[act])
         w = 1.0 / np.sqrt(np.sqrt(1 + (r / robust_scale) ** 2))  # IRLS weights of the soft-L1 loss
         Jw, rw = J * w[:, None], r * w
         g = Jw.T @ rw
@@ -243,7 +406,8 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
             step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), g)
             if np.max(np.abs(step)) > max_step:
                 step *= max_step / np.max(np.abs(step))
-            p_new = p + step * p0
+            p_new = p.copy()
+            p_new[act] += step * p0[act]
             fe_n, cor_n = evaluate(p_new)
             r_n = residuals(cor_n)
             # compare on the same number of pairs: a pair lost counts as a 1 % miss
@@ -257,41 +421,75 @@ def update_block(mb: MorphableBlock, test: ModalEstimate, frf: FRFSet, *, band_h
             break
         p, fe, cor, r, cost = p_new, fe_n, cor_n, r_n, cost_n
         lam = max(lam / 10.0, 1e-6)
-        history.append(dict(iter=it, p=p.tolist(), cost=cost, **cor.summary()))
+        history.append(dict(iter=it, p=p[act].tolist(), cost=cost, **cor.summary()))
         if verbose:
             verbose(history[-1])
         if np.max(np.abs(step)) < step_tol:
             break
-    return UpdateResult(mb.parameters, p0, p, cor_before, cor, fe_before, fe, history,
-                        time.perf_counter() - t0)
+    # identifiability at the solution: fitted parameters with their uncertainty, and
+    # how much the other morphable fields would move the same modes
+    pairs = fit_pairs(cor)
+    S_end = mb.frequency_sensitivity(p, fe.modal, names=names_all if screen else None)
+    names_end = names_all[:S_end.shape[1]]
+    J_end = relative_jacobian(S_end, pairs, ref_all[:S_end.shape[1]])
+    ident = identifiability(J_end, names_end, residuals(cor), fitted=[n in active_names for n in names_end])
+    return UpdateResult(tuple(active_names), p0[act], p[act], cor_before, cor, fe_before, fe, history,
+                        time.perf_counter() - t0, screening, ident)
 
 
 # ----------------------------------------------------------------------------- synthetic test data
 
 def simulate_measured_frf(cfg_true: BlockConfig, bore: float, cylinder_spacing: float, n_cylinders: int,
                           *, freq_hz=None, n_modes: int = 60, zeta_range=(0.008, 0.02),
-                          noise: float = 0.02, seed: int = 0, heights_m=(0.2, 0.16)) -> FRFSet:
-    """"Measured" accelerances on :func:`seed_wireframe` of a block meshed on its own.
+                          noise: float = 0.02, seed: int = 0, heights_m=(0.2, 0.16), layout: str = "seed",
+                          mesh_from: BlockConfig | None = None) -> FRFSet:
+    """"Measured" accelerances of the block ``cfg_true`` on a test wireframe.
 
-    The block ``cfg_true`` is meshed at its own thicknesses (not morphed),
-    its lowest ``n_modes`` modes get random modal damping in ``zeta_range``
-    and the FRFs get complex Gaussian noise of relative level ``noise`` (on
-    each line, plus a floor of ``noise`` times 1% of each FRF's RMS).
+    ``layout``: ``"seed"`` (:func:`seed_wireframe`, 10 DOFs along x) or
+    ``"grid"`` (:func:`surface_grid_wireframe`, triaxial on both side walls).
+    ``mesh_from``: ``None`` meshes ``cfg_true`` at its own thicknesses; a
+    config instead takes *that* config's mesh (generated at its geometry,
+    refined at the wireframe points) and morphs it to ``cfg_true``'s
+    thicknesses -- the truth then shares the updating model's discretisation,
+    so the test measures the updating, not the mesh's own re-mesh scatter.
+    The lowest ``n_modes`` modes get random modal damping in ``zeta_range``
+    and the FRFs complex Gaussian noise of relative level ``noise`` (on each
+    line, plus a floor of ``noise`` times 1% of each FRF's RMS).
     """
+    from .morph import MORPH_PARAMETERS
+
     check_range("noise", noise, 0.0, 1.0)
+    if layout not in ("seed", "grid"):
+        raise ConfigError("layout", layout, "'seed' or 'grid'")
     rng = np.random.default_rng(seed)
     freq_hz = np.arange(0.0, 6400.0 + 1e-9, 2.0) if freq_hz is None else np.asarray(freq_hz, float)
-    rp, rd, rn, ip, idr, inn = seed_wireframe(cfg_true, bore, cylinder_spacing, n_cylinders, heights_m)
-    mb = MorphableBlock(cfg_true, bore, cylinder_spacing, n_cylinders, parameters=("side_wall_thickness",),
-                        sensor_points=np.vstack([rp, ip]))
-    rows_out = mb.dof_rows(rp, rd)
-    rows_in = mb.dof_rows(ip, idr)
-    fe = fe_modes_on(mb, mb.p0, rows_out, rows_in, n_modes)
+    if layout == "seed":
+        rp, rd, rn, ip, idr, inn = seed_wireframe(cfg_true, bore, cylinder_spacing, n_cylinders, heights_m)
+    else:
+        rp, rd, rn, ip, idr, inn = surface_grid_wireframe(cfg_true, bore, cylinder_spacing, n_cylinders)
+    if mesh_from is None:
+        base, names, how = cfg_true, ("side_wall_thickness",), "meshed at its own geometry"
+        r_out, r_in = rp, ip
+    else:
+        gt, gb = cfg_true.geometry, mesh_from.geometry
+        changed = [n for n in gt.__dataclass_fields__ if getattr(gt, n) != getattr(gb, n)]
+        for n in changed:
+            if n not in MORPH_PARAMETERS:
+                raise ConfigError(f"geometry.{n}", getattr(gt, n), "equal to mesh_from's unless morphable ("
+                                  + ", ".join(MORPH_PARAMETERS) + ")")
+        base = replace(mesh_from, material=cfg_true.material)
+        names = tuple(changed) or ("side_wall_thickness",)
+        how = "the model's mesh morphed to its thicknesses"
+        r_out, r_in = onto_walls(base, bore, rp), onto_walls(base, bore, ip)
+    mb = MorphableBlock(base, bore, cylinder_spacing, n_cylinders, parameters=names,
+                        sensor_points=np.vstack([r_out, r_in]))
+    p_true = np.array([getattr(cfg_true.geometry, n) for n in names])
+    fe = fe_modes_on(mb, p_true, mb.dof_rows(r_out, rd), mb.dof_rows(r_in, idr), n_modes)
     zeta = rng.uniform(*zeta_range, size=len(fe.freq_hz))
     H = modal_accelerance(freq_hz, fe.freq_hz, zeta, fe.out, fe.inp)
     rms = np.sqrt(np.mean(np.abs(H) ** 2, axis=0, keepdims=True))
     sig = noise * (np.abs(H) + 0.01 * rms) / np.sqrt(2)
     H = H + sig * (rng.standard_normal(H.shape) + 1j * rng.standard_normal(H.shape))
     H[freq_hz == 0] = 0.0
-    desc = f"synthetic: {cfg_true.name} meshed at its own geometry, noise {noise}, seed {seed}"
+    desc = f"synthetic: {cfg_true.name}, {how}, {layout} wireframe, noise {noise}, seed {seed}"
     return FRFSet(freq_hz, H, rp, rd, ip, idr, rn, inn, desc)
