@@ -25,6 +25,14 @@ Resumable: each finished trial is a JSON file in ``OUT/trials``; rerunning
 skips them. ``--trials N`` sets how many; ``--summary`` only prints.
 
     python benchmarks/bench_explain.py --trials 20 --out /tmp/bench_explain
+
+Quick variant used for the measured numbers (coarse block, coarse solver
+step, two operating points, one term, one process):
+
+    python benchmarks/bench_explain.py --trials 25 --ops 2 --coarse-block \
+        --step-s 3.90625e-05 --rec-cycles 3 --max-terms 1 --shortlist 3 --workers 1 \
+        --out /tmp/bench7
+    python benchmarks/bench_explain.py --summary --trials 25 --out /tmp/bench7
 """
 from __future__ import annotations
 
@@ -281,6 +289,10 @@ def score(truth: dict, rep: dict) -> dict:
         if first == truth["effect"]:
             fv = found[0]["parameters"][kp]["value"]
             out["true_value"], out["fitted_value"] = tv, fv
+            ci = found[0]["parameters"][kp].get("ci95")
+            if ci:
+                out["ci95"] = ci
+                out["ci_covers"] = bool(ci[0] <= tv <= ci[1])
             if truth["effect"] == "ignition_timing":
                 out["param_ok"] = abs(fv - tv) <= 1.0
             else:
@@ -369,8 +381,25 @@ def summarize(rows: list[dict]) -> str:
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
     lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
+    cov = [r["ci_covers"] for r in lib if "ci_covers" in r]
+    lines.append(f"CI95 covers the true value (right-first trials): {frac(cov)}")
     te = [r["seconds_explain"] for r in rows]
-    lines.append(f"explain time per trial: median {np.median(te):.0f} s (machine shared, loaded)")
+    lines.append(f"explain time per trial: median {np.median(te):.0f} s, max {np.max(te):.0f} s "
+                 f"(machine shared, loaded; simulation cache shared between trials)")
+    tm = [r.get("timing", {}) for r in rows]
+    keys = ("simulation_wait", "sensitivities", "fits", "simulations_run")
+    parts = []
+    for k in keys:
+        v = [t[k] for t in tm if isinstance(t.get(k), (int, float))]
+        if v:
+            parts.append(f"{k} median {np.median(v):.0f} (total {np.sum(v):.0f})")
+    if parts:
+        lines.append("  where it went: " + "; ".join(parts))
+    new_sims = [t["simulations_run"] for t in tm if t.get("simulations_run")]
+    wait = [t["simulation_wait"] for t in tm if t.get("simulations_run")]
+    if new_sims:
+        lines.append(f"  seconds per simulation run: {np.sum(wait) / np.sum(new_sims):.1f} "
+                     f"({int(np.sum(new_sims))} simulations)")
     return "\n".join(lines)
 
 
@@ -401,7 +430,11 @@ def main(argv=None):
         fn = out / "trials" / f"trial_{i:03d}.json"
         if args.summary:
             if fn.exists():
-                rows.append(json.loads(fn.read_text()))
+                row = json.loads(fn.read_text())
+                rp = out / "work" / f"trial_{i:03d}" / "explain" / "report.json"
+                if rp.exists():      # re-score from the stored report (scoring may have grown)
+                    row.update(score(row["truth"], json.loads(rp.read_text())))
+                rows.append(row)
             continue
         kind, name, values, _ = trial_plan(i, args.seed)
         print(f"trial {i}: running ({'cached' if fn.exists() else 'new'})", flush=True)

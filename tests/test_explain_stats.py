@@ -157,3 +157,26 @@ def test_choose_fit_ops_spreads():
     chosen = [ops[i] for i in idx]
     assert (2000, 80) in chosen
     assert len({s for s, _ in chosen}) >= 2 and len({l for _, l in chosen}) >= 2
+
+
+def test_model_spread_is_the_per_cycle_variance_and_widens_sigma():
+    from pistonslap.explain.features import Aligned
+    from pistonslap.explain.locate import model_spread
+    rng = np.random.default_rng(4)
+    nb, nc, nw = 2, 40, 72
+    # ln E scattered by 0.3 per cycle around 5 in every cell
+    e = np.exp(5.0 + 0.3 * rng.standard_normal((nb, nc, nw)))
+    a = Aligned(bands_hz=np.array([[400.0, 800.0], [800.0, 1600.0]]), window_edges_deg=np.arange(73) * 10.0,
+                energy=e, crank_deg=np.arange(1440) * 0.5, envelope_cycles=np.zeros((nc, 1440)),
+                speed_rpm=2000.0, load_Nm=80.0)
+    v = model_spread(a)
+    assert v.shape == (nb, nw)
+    # delta method on ln(mean): var(E)/mean^2 ~ exp(s^2) - 1 for a log-normal
+    assert np.median(v) == pytest.approx(np.exp(0.09) - 1.0, rel=0.25)
+    one = Aligned(bands_hz=a.bands_hz, window_edges_deg=a.window_edges_deg, energy=e[:, :1] * 1.5,
+                  crank_deg=a.crank_deg, envelope_cycles=a.envelope_cycles[:1], speed_rpm=2000.0,
+                  load_Nm=80.0)
+    st = CompareSettings(fit_gain=False)
+    plain = compare_all([a], [one], st)[0]
+    wide = compare_all([a], [one], st, model_vars=[v])[0]
+    assert np.all(wide.sigma >= plain.sigma) and np.mean(np.abs(wide.z)) < np.mean(np.abs(plain.z))

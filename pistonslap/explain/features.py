@@ -180,9 +180,12 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     lo, hi = spec.common_band_hz
     hi = min(hi, 0.45 * accel.fs)
     if "crank_angle" in rec and rec["crank_angle"].fs == accel.fs:
-        # a simulation knows its crank angle exactly (an ideal encoder); it spans whole
-        # cycles of a steady run, so it is extended periodically against filter edge effects
-        times, method, note = _encoder_times(rec["crank_angle"].data, accel.fs, spc)
+        # a simulation knows its crank angle exactly (an ideal encoder). explain's model
+        # runs carry half a cycle of run before and after the cycles used (cycles start at
+        # ``cycle_phase_deg``, see :mod:`.simulator`); a run of whole cycles without that
+        # is extended periodically against filter edge effects
+        phase = float((getattr(rec, "truth", None) or {}).get("cycle_phase_deg", 0.0))
+        times, method, note = _encoder_times(rec["crank_angle"].data, accel.fs, spc, phase)
         n_per = int(round((times[-1, -1] - times[0, 0]) * accel.fs * spc / (spc - 1)))
         m = min(x.size, int(0.02 * accel.fs)) if abs(n_per - x.size) <= 2 else 0
         if m:
@@ -214,20 +217,28 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
                    firing_method=method, notes=[note])
 
 
-def _encoder_times(crank_deg: np.ndarray, fs: float, spc: int):
-    """Sample times (n_cycles, spc) s of whole 720-deg cycles from a crank-angle channel (deg)."""
+def _encoder_times(crank_deg: np.ndarray, fs: float, spc: int, phase_deg: float = 0.0):
+    """Sample times (n_cycles, spc) s of whole 720-deg cycles from a crank-angle channel (deg).
+
+    Cycles start at crank angles ``phase_deg`` (mod 720); column ``j`` is always
+    crank angle ``j * 720 / spc`` (a cycle starting at 360 deg holds its
+    second half first, rolled into place).
+    """
     th = np.unwrap(np.asarray(crank_deg, float), period=720.0)
     if np.any(np.diff(th) <= 0):
         raise PistonslapError("crank_angle: not increasing; cannot put the signal on crank angle")
     t = np.arange(th.size) / fs
     step = th[-1] - th[-2]
-    th0 = math.ceil((th[0] - 1e-6) / 720.0) * 720.0
+    th0 = math.ceil((th[0] - phase_deg - 1e-6) / 720.0) * 720.0 + phase_deg
     # the last cycle may end one sample short of the next TDC
     n_c = int(math.floor((th[-1] + step * 1.001 - th0) / 720.0))
     if n_c < 1:
         raise PistonslapError("crank_angle: no complete 720-deg cycle in the recording")
     grid = th0 + np.arange(n_c * spc) * (720.0 / spc)
     times = np.interp(grid, th, t).reshape(n_c, spc)
+    shift = int(round((th0 % 720.0) / 720.0 * spc)) % spc
+    if shift:
+        times = np.roll(times, shift, axis=1)
     return times, "crank angle channel", "crank angle from the crank_angle channel (simulation)"
 
 

@@ -99,6 +99,9 @@ class Candidate:
     signature: str = ""
     #: engine cycles a simulation needs for this physics to show (scatter needs several)
     min_cycles: int = 1
+    #: residual features that carry the signature: "all", or "scatter" (cycle-to-cycle
+    #: spread only, for stochastic physics whose effect on the means is a random draw)
+    signature_features: str = "all"
 
     @property
     def n_params(self) -> int:
@@ -217,7 +220,8 @@ class CombustionVariability(ModelCandidate):
     name = "combustion_variability"
     parameters = (Parameter("cov_peak_pressure", "1", 0.0, 0.25, 0.0, start=0.05, tolerance=0.01),)
     signature = "cycle-to-cycle jitter of slap amplitude and timing (scatter, not the mean)"
-    min_cycles = 4
+    min_cycles = 3
+    signature_features = "scatter"
 
     def overrides(self, engine, v):
         return {"combustion.cov_peak_pressure": v["cov_peak_pressure"]}

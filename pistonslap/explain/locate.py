@@ -10,8 +10,20 @@ uncertainty of each cell combines
 - the standard error of the recording's cycle mean (from its cycle-to-cycle
   scatter, shrunk towards the band's median so that few cycles still give a
   usable estimate),
+- the standard error of the simulation's own cycle mean: a slap model is not
+  periodic cycle by cycle even without combustion variation (measured on the
+  nominal 3S-FE at 3000 rpm / 110 N m: ln E of the firing-TDC window 10.8,
+  13.2, 10.8 in three consecutive cycles), so its per-cycle variance comes
+  from a multi-cycle reference run of the model as given
+  (:func:`model_spread`), fixed for every candidate,
 - a model floor ``model_floor`` (ln units) for what no candidate is meant
   to explain (a block that differs slightly, discretisation).
+
+An empirical null (Efron's central matching: the robust spread of the
+model-as-given z's over active cells, per operating point) is computed and
+reported; it may rescale z (between 1 and ``empirical_null_max``, default 1:
+report only) once before anything is fitted
+(:meth:`pistonslap.explain.problem.Problem.calibrate`).
 
 ``z = (f_rec - f_model) / sigma``. A cell is significant when ``|z|`` exceeds
 a Bonferroni threshold over all cells and operating points, or when the
@@ -36,7 +48,7 @@ from scipy.stats import norm
 from .features import Aligned
 
 __all__ = ["CompareSettings", "Comparison", "compare_all", "bonferroni_z", "find_regions",
-           "Region"]
+           "Region", "model_spread"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +64,11 @@ class CompareSettings:
     alpha: float = 0.01               #: family-wise error rate of the locate step
     fit_gain: bool = True             #: fit the shared sensor gain (else g = 1)
     max_gain_ln: float = math.log(10.0)
+    #: most the empirical null (robust spread of the model-as-given z's) may widen sigma;
+    #: 1 = report it only. On the benchmark's null trials its spread was 0.67-0.87 (the
+    #: yardstick is already wide enough), while broad real effects (pin offset 1.1 mm)
+    #: pushed it past 1.5 and hid themselves: so it is a diagnostic by default
+    empirical_null_max: float = 1.0
 
 
 def bonferroni_z(alpha: float, m: int) -> float:
@@ -120,11 +137,31 @@ def _scatter(energy: np.ndarray, loud: np.ndarray, noise=None):
     return s, dof
 
 
+def model_spread(ref: Aligned, shrink_dof: float = 6.0) -> np.ndarray:
+    """Per-cycle variance of ln E of a multi-cycle model run, (n_bands, n_windows).
+
+    A slap model is not periodic cycle by cycle even without combustion
+    variation (impacts bounce; the block rings on), so a simulation of a few
+    cycles is a draw from the model's own scatter: its mean carries
+    ``var / n_cycles`` of uncertainty. Shrunk towards the band mean like the
+    recording's.
+    """
+    n = ref.energy.shape[1]
+    if n < 2:
+        return np.zeros(ref.energy.shape[::2])
+    m, s2 = _log_mean_se(ref.energy, shrink_dof)
+    return s2 * n
+
+
 def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings,
-                 rec_stats=None) -> Comparison:
+                 rec_stats=None, model_var=None, sim_ref: Aligned | None = None) -> Comparison:
     if rec.energy.shape[0] != sim.energy.shape[0] or rec.energy.shape[2] != sim.energy.shape[2]:
         raise ValueError("recording and simulation features have different shapes")
     m_rec, s2_rec = rec_stats if rec_stats is not None else _log_mean_se(rec.energy, st.shrink_dof)
+    if model_var is not None:
+        # the simulation's own cycle-to-cycle scatter (from a reference run of the model
+        # as given, fixed for all candidates) over the cycles this simulation averages
+        s2_rec = s2_rec + np.asarray(model_var) / max(sim.n_cycles, 1)
     g2 = math.exp(2 * ln_gain)
     model = g2 * sim.energy.mean(axis=1)
     diff = m_rec - model
@@ -146,7 +183,10 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
     loud = (m_rec >= np.quantile(m_rec, 1.0 - st.scatter_top_fraction, axis=1, keepdims=True)) & \
         (m_rec >= 0.1 * m_rec.max(axis=1, keepdims=True)) & (m_rec >= 30.0 * quiet[:, None])
     sr, dof_r = _scatter(rec.energy, loud, quiet)
-    sm, dof_m = _scatter(sim.energy, loud)
+    # a one-cycle simulation cannot show its scatter: the reference run of the model as
+    # given stands in (candidates that change the scatter run several cycles themselves)
+    scat_src = sim if sim.n_cycles >= 2 or sim_ref is None else sim_ref
+    sm, dof_m = _scatter(scat_src.energy, loud)
     # a one-cycle simulation has no scatter estimate: taken as none (a deterministic
     # model), which is what it is unless it has cycle-to-cycle variation
     if rec.n_cycles >= 3:
@@ -164,18 +204,26 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
 
 
 def compare_all(recs: list[Aligned], sims: list[Aligned], settings: CompareSettings | None = None,
-                ln_gain: float | None = None) -> list[Comparison]:
+                ln_gain: float | None = None, model_vars=None, sim_refs=None) -> list[Comparison]:
     """Compare each recording with its simulation, with one shared sensor gain.
 
     The gain (a nuisance) is fitted by minimising the total chi-square unless
-    ``ln_gain`` is given or ``settings.fit_gain`` is False.
+    ``ln_gain`` is given or ``settings.fit_gain`` is False. ``model_vars``
+    (per recording, (n_bands, n_windows) or None): the model's own per-cycle
+    variance of ln E (:func:`model_spread`); ``sim_refs``: multi-cycle
+    reference runs standing in for the scatter of one-cycle simulations.
     """
     st = settings or CompareSettings()
+    n = len(recs)
+    model_vars = list(model_vars) if model_vars is not None else [None] * n
+    sim_refs = list(sim_refs) if sim_refs is not None else [None] * n
     stats = [_log_mean_se(r.energy, st.shrink_dof) for r in recs]
+    extra = list(zip(model_vars, sim_refs))
     if ln_gain is None:
         if st.fit_gain:
             def cost(lg):
-                return sum(_compare_one(r, s, lg, st, rs).chi2 for r, s, rs in zip(recs, sims, stats))
+                return sum(_compare_one(r, s, lg, st, rs, mv, sr).chi2
+                           for r, s, rs, (mv, sr) in zip(recs, sims, stats, extra))
             # coarse scan first: the noise model makes the cost non-convex in g
             grid = np.linspace(-st.max_gain_ln, st.max_gain_ln, 25)
             costs = [cost(g) for g in grid]
@@ -186,7 +234,8 @@ def compare_all(recs: list[Aligned], sims: list[Aligned], settings: CompareSetti
             ln_gain = float(res.x) if res.fun <= costs[i] else float(grid[i])
         else:
             ln_gain = 0.0
-    return [_compare_one(r, s, ln_gain, st, rs) for r, s, rs in zip(recs, sims, stats)]
+    return [_compare_one(r, s, ln_gain, st, rs, mv, sr)
+            for r, s, rs, (mv, sr) in zip(recs, sims, stats, extra)]
 
 
 @dataclass

@@ -6,8 +6,17 @@ It never reads ``/truth``: recordings are read with
 :meth:`pistonslap.recording.Recording.read`.
 
 Operating points are split into a fit subset (spread over speed and load by
-farthest-point sampling) and held-out points used only to show the
-improvement.
+farthest-point sampling, the most central first: the screening point) and
+held-out points used only to show the improvement.
+
+Cost (simulations are nearly all of it): one reference run of the model as
+given per operating point (``reference_cycles`` cycles: the model's own
+cycle-to-cycle scatter), one run of the model as given per point, a
+4-point grid per one-parameter candidate at the screening point, then for
+each shortlisted candidate its bracket and a few surrogate-guided
+confirmations per fit point, and the final model at every point. Every run
+is cached by content (``cache_dir``), so a rerun costs nothing for what it
+has seen.
 """
 from __future__ import annotations
 
@@ -39,13 +48,16 @@ class ExplainSettings:
     n_fit: int | None = None          #: fit operating points (None: ceil(n/3), at least 1)
     workers: int = 2
     cache_dir: str | None = None
+    #: cycles of the reference run of the model as given (its own scatter)
+    reference_cycles: int = 3
 
 
 def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int) -> list[int]:
     """Indices of ``n_fit`` operating points spread over (speed, load).
 
     Start from the point nearest the centroid, then add the point farthest
-    from those chosen (normalised speed and load).
+    from those chosen (normalised speed and load). The first index returned
+    is the central point (the screening point); the rest follow in order.
     """
     a = np.asarray(ops, float)
     if len(a) == 0:
@@ -58,7 +70,7 @@ def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int) -> list[int]:
         d = np.min(np.stack([np.sum((x - x[c]) ** 2, axis=1) for c in chosen]), axis=0)
         d[chosen] = -1
         chosen.append(int(np.argmax(d)))
-    return sorted(chosen)
+    return chosen[:1] + sorted(chosen[1:])
 
 
 def residual_summary(comps) -> float:
@@ -111,8 +123,14 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
 
         say("[2/5] locate: simulating the model as given")
         t0 = time.perf_counter()
+        problem.set_reference(all_ops, st.reference_cycles)
         base_all = problem.compare([{}], all_ops, "the model as given")[0]
         t_base = time.perf_counter() - t0
+        # empirical null: the yardstick's spread on this data, set once from the model as given
+        calib = problem.calibrate(base_all, all_ops)
+        base_all = problem.compare([{}], all_ops, "the model as given")[0]
+        say("      z scale (empirical null) per operating point: "
+            + ", ".join(f"{c['scale']:.2f}" for c in calib))
         alpha = st.compare.alpha
         mismatch = _regions_for(base_all, problem, all_ops, alpha)
         scat = scatter_significant(base_all, alpha)
@@ -120,6 +138,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             f"{len(scat)} band(s)")
 
         selector = Selector(problem, fit_ops, st.selector, progress=say)
+        selector.set_phi(base_all)
         base_fit = selector.evaluate({}, "the model as given")   # gain fitted on the fit ops
         mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
         selector.sig_mask = np.broadcast_to(mask, (len(fit_ops),) + mask.shape)
@@ -146,6 +165,9 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                       for p in cand.parameters}
             ev = dict(getattr(selector, "evidence", {}).get(name, {}))
             ev = {k: float(v) for k, v in ev.items()}
+            prof = getattr(final, "profile", None)
+            if prof and name == list(model)[-1]:
+                ev["profile"] = _jsonable(prof)
             ev["kind"] = cand.kind
             ev["signature"] = cand.signature
             found.append({"physics": name, "parameters": params, "evidence": ev})
@@ -188,6 +210,8 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                   "selection": {"history": _jsonable(selector.history),
                                 "screens": _jsonable(selector.screens),
                                 "bic_before": base_fit.bic, "bic_after": final.bic,
+                                "chi2_inflation_phi": selector.phi,
+                                "calibration": _jsonable(problem.calibration),
                                 "n_features": final.n},
                   "library": [{"physics": c.name, "kind": c.kind, "signature": c.signature,
                                "parameters": [{"name": p.name, "unit": p.unit, "bounds": [p.lo, p.hi],
@@ -207,7 +231,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             f"{_fmt(res['held_out_before'])} -> {_fmt(res['held_out_after'])}; verdict: {verdict}")
         if out_dir is not None:
             from .report import write_report
-            extras = {"problem": problem, "base": base_all, "after": after_all, "model": model,
+            extras = {"found": found, "problem": problem, "base": base_all, "after": after_all, "model": model,
                       "updated_engine": updated_engine, "fit_ops": fit_ops}
             write_report(report, out_dir, extras)
         report["timing_s"]["total"] = time.perf_counter() - t_start

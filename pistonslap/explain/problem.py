@@ -60,6 +60,58 @@ class Problem:
         self.op_labels = [f"{r.speed_rpm:g} rpm {r.load_Nm:g} N m" for r in self.recordings]
         self._feat: dict = {}
         self.n_evaluations = 0
+        #: per operating point, the empirical-null scale of the cell z's (1 = as computed);
+        #: set once from the model as given by :meth:`calibrate` and then kept fixed, so no
+        #: candidate can improve its fit by widening the yardstick
+        self.z_scale = np.ones(len(self.recordings))
+        self.calibration: list[dict] = []
+        #: per operating point, a multi-cycle run of the model as given (:meth:`set_reference`)
+        self.ref_features: list = [None] * len(self.recordings)
+        self.model_var: list = [None] * len(self.recordings)
+
+    def set_reference(self, ops: list[int], cycles: int = 3, label: str = "reference") -> None:
+        """Simulate the model as given over ``cycles`` cycles at ``ops``: its own
+        cycle-to-cycle scatter joins the yardstick (:func:`~.locate.model_spread`),
+        fixed from here on for every candidate."""
+        from .locate import model_spread
+        jobs = [SimJob(self.engine, self.recordings[o].speed_rpm, self.recordings[o].load_Nm,
+                       max(int(cycles), 2), self.simulator.settings.seed) for o in ops]
+        recs = self.simulator.run(jobs, label=label)
+        for o, r in zip(ops, recs):
+            f = align(r, self.spec)
+            self.ref_features[o] = f
+            self.model_var[o] = model_spread(f, self.settings.shrink_dof)
+
+    def calibrate(self, comps: list[Comparison], ops: list[int], max_scale: float | None = None) -> list[dict]:
+        """Set :attr:`z_scale` from the model as given (Efron's empirical null, central matching).
+
+        Under "nothing missing" the cell z's of an operating point scatter
+        around 0 with a spread set by what the yardstick does not know (a
+        block that differs slightly, tacho jitter, the few-cycle scatter
+        estimate). Their robust spread (1.4826 MAD, ignoring the tails where
+        a localised effect lives) over the *active* cells (recording energy
+        above 4x the band's additive noise: quiet cells agree trivially)
+        estimates it; the z's are divided by it, never by less than 1 (the
+        yardstick is never tightened) nor more than ``max_scale``
+        (``settings.empirical_null_max``): a mismatch broad enough to widen
+        the spread more is itself evidence (a real effect moves many cells),
+        not noise. The caller recomputes its comparisons afterwards.
+        """
+        if max_scale is None:
+            max_scale = self.settings.empirical_null_max
+        out = []
+        for c, o in zip(comps, ops):
+            z_all = np.asarray(c.z, float) * self.z_scale[o]
+            active = np.exp(c.f_rec) > 4.0 * np.asarray(c.noise)[:, None]
+            z = z_all[active] if active.sum() >= 20 else z_all.ravel()
+            med = float(np.median(z))
+            mad = 1.4826 * float(np.median(np.abs(z - med)))
+            s = float(min(max(mad, 1.0), max_scale))
+            self.z_scale[o] = s
+            out.append({"operating_point": self.op_labels[o], "median_z": med, "mad_z": mad,
+                        "scale": s, "active_cells": int(z.size)})
+        self.calibration = out
+        return out
 
     # -- model -> engine / simulation --------------------------------------
     def engine_for(self, model: dict):
@@ -74,7 +126,9 @@ class Problem:
         n = self.base_cycles
         for name, vals in model.items():
             c = self.library[name]
-            if c.kind == "model" and any(vals[p.name] != p.nominal for p in c.parameters):
+            # in the model at all (even at "absent"): simulated as the candidate needs, so
+            # the points of its profile are comparable
+            if c.kind == "model":
                 n = max(n, c.min_cycles)
         return n
 
@@ -122,7 +176,15 @@ class Problem:
     def compare(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Comparison]]:
         feats = self.features(models, ops, label)
         recs = [self.rec_features[o] for o in ops]
-        return [compare_all(recs, f, self.settings) for f in feats]
+        mv = [self.model_var[o] for o in ops]
+        refs = [self.ref_features[o] for o in ops]
+        out = [compare_all(recs, f, self.settings, model_vars=mv, sim_refs=refs) for f in feats]
+        for comps in out:
+            for c, o in zip(comps, ops):
+                if self.z_scale[o] != 1.0:
+                    c.z = c.z / self.z_scale[o]
+                    c.sigma = c.sigma * self.z_scale[o]
+        return out
 
     @staticmethod
     def residual(comps: list[Comparison]) -> np.ndarray:

@@ -151,6 +151,25 @@ def _figures(out: Path, extras) -> list[tuple[str, str]]:
     _savefig(fig, p)
     plt.close(fig)
     figs.append(("Residual per operating point (1 = noise floor)", p.name))
+    # profiles of the fitted one-parameter physics: every simulated point, with the CI95
+    for f in extras.get("found", []):
+        prof = f.get("evidence", {}).get("profile")
+        if not prof:
+            continue
+        pname, pv = next(iter(f["parameters"].items()))
+        fig, ax = plt.subplots(figsize=(5.5, 3.2))
+        order = np.argsort(prof["values"])
+        ax.plot(np.asarray(prof["values"])[order], np.asarray(prof["chi2"])[order], "o-")
+        ax.axvspan(pv["ci95"][0], pv["ci95"][1], color="C2", alpha=0.2, label="CI95")
+        ax.axvline(pv["value"], color="C2")
+        ax.set_xlabel(f"{pname} ({pv['unit']})")
+        ax.set_ylabel("chi2 (fit operating points)")
+        ax.legend()
+        fig.tight_layout()
+        p = out / "figures" / f"profile_{f['physics']}.png"
+        _savefig(fig, p)
+        plt.close(fig)
+        figs.append((f"Profile of {f['physics']} (each point a simulation)", p.name))
     return figs
 
 
@@ -190,6 +209,13 @@ def _html(report: dict, figs) -> str:
     parts.append(f"<p>Updated engine: {e(str(report['updated_engine']))}</p>")
     for cap, name in figs:
         parts.append(f"<h3>{e(cap)}</h3><img src='figures/{e(name)}' style='max-width:100%'>")
+    sel = report.get("selection", {})
+    stats = {k: sel.get(k) for k in ("calibration", "chi2_inflation_phi", "bic_before", "bic_after")}
+    parts.append("<h2>Statistics</h2><p>Yardstick per cell: recording's cycle-mean SE + the "
+                 "model's own cycle-to-cycle spread + model floor; Bonferroni/Stouffer for the "
+                 "maps; likelihood-ratio test (Bonferroni over candidates) for naming. The "
+                 "empirical null is reported (scale 1 = not applied).</p><pre>"
+                 + e(json.dumps(stats, indent=1, default=str)) + "</pre>")
     parts.append("<h2>Timing (s)</h2><pre>" + e(json.dumps(report["timing_s"], indent=1)) + "</pre>")
     parts.append("</body></html>")
     return "\n".join(parts)

@@ -4,24 +4,28 @@ The loop (after the toy checks in the project notes):
 
 1. **Screen** every candidate not yet in the model by its sensitivity
    signature at the *current* fit (recomputed after each refit): for model
-   physics a finite-difference probe ``u +- h`` per parameter (one
-   simulation per probe and operating point), scored by the chi-square
-   drop the best step along that signature would give
-   (``(r.s)^2 / s.s``, the correlation of signature and residual); for
+   physics one finite-difference probe ``u + h`` per parameter and
+   operating point (one simulation each), scored by the chi-square drop the
+   best step along that signature would give (``(r.s)^2 / s.s``); for
    post-simulation filters a coarse grid evaluated exactly (no simulation).
-2. **Fit** the shortlisted ones: bounded least squares
-   (:func:`scipy.optimize.least_squares`, ``trf``) in unit coordinates over
-   the fit operating points, warm-started from the current model's values,
-   with several starts (the probes / grid points, and the step the
-   signature predicts) of which the best is refined.
-3. **Choose** by BIC (``chi2 + k ln n``; the shared gain counts as a
-   parameter in every model): forward selection while the best addition
-   lowers BIC by more than ``bic_margin`` *and* explains at least
-   ``min_explained`` of the located excess chi-square; then backward
-   pruning (drop a term when the refit without it is no worse by BIC).
-4. **Confidence**: CI95 from the Jacobian at the optimum,
-   ``cov = s^2 (J^T J)^-1`` with ``s^2 = max(1, chi2/(n-p))`` (so misfit
-   widens them); features are correlated, so these are optimistic.
+2. **Fit** the shortlisted ones. A one-parameter model candidate (every
+   simulated candidate of the library) is fitted on a *surrogate*: the
+   starts (probe, an even grid over the bounds, and "absent") are
+   evaluated, the residual vector is interpolated quadratically around the
+   best of them, the surrogate's minimum is confirmed with one real
+   simulation, a few times (:meth:`Selector._fit_1d`). Post-simulation
+   filters (cheap) get bounded least squares (``trf``) in unit coordinates
+   from the best of several starts.
+3. **Choose**: a term is added when its chi-square drop, in effective
+   units (divided by ``phi``, the variance inflation of correlated
+   neighbouring cells, :meth:`Selector.set_phi`), passes the likelihood-ratio
+   test at family-wise level ``alpha`` with a Bonferroni correction over the
+   candidates screened, its CI95 excludes "absent", it removes at least
+   ``min_explained`` of the located excess, and the effective BIC drops;
+   then backward pruning (a term goes when removing it fails the same test).
+4. **Confidence**: for one-parameter fits the profile interval
+   ``chi2 <= chi2_min + 3.84 s^2 phi`` (``s^2 = max(1, reduced chi2)``);
+   for filters ``cov = s^2 phi (J^T J)^-1`` from the Jacobian.
 """
 from __future__ import annotations
 
@@ -40,7 +44,7 @@ __all__ = ["SelectorSettings", "FitResult", "Selector"]
 @dataclass(frozen=True)
 class SelectorSettings:
     max_terms: int = 2
-    shortlist: int = 2
+    shortlist: int = 3           #: model candidates fitted per forward step (filters: all passing)
     probe: float = 0.15          #: probe step in unit coordinates
     two_sided_probes: bool = False  #: probe both directions (twice the simulations)
     grid_starts: int = 5         #: extra starts spread over a one-parameter model candidate's range
@@ -48,8 +52,12 @@ class SelectorSettings:
     fd_step_filter: float = 0.005  #: the same for post-simulation filters (cheap, sharp)
     max_nfev_model: int = 4      #: least-squares evaluations when simulations are involved
     max_nfev_filter: int = 25
-    bic_margin: float = 10.0     #: extra BIC drop needed to add a term (correlated features)
+    bic_margin: float = 0.0      #: extra (effective) BIC drop needed to add a term
     min_explained: float = 0.6   #: share of the located excess chi2 a new term must remove
+    alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
+    refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
+    screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
+    screen_ops: int = 1          #: fit operating points the screen runs at (the most central first)
     filter_grid: int = 12        #: frequencies in a filter candidate's screening grid
 
 
@@ -64,9 +72,13 @@ class FitResult:
     ci95: dict = field(default_factory=dict)
     nfev: int = 0
 
+    #: variance inflation of chi2 from correlated neighbouring cells (1 = independent)
+    phi: float = 1.0
+
     @property
     def bic(self) -> float:
-        return self.chi2 + self.k * math.log(max(self.n, 2))
+        """BIC on the effective scale: ``chi2/phi + k ln(n/phi)``."""
+        return self.chi2 / self.phi + self.k * math.log(max(self.n / self.phi, 2.0))
 
 
 class Selector:
@@ -76,7 +88,10 @@ class Selector:
                  progress: Callable[[str], None] | None = None, sig_mask=None):
         self.p = problem
         self.ops = list(fit_ops)
+        #: operating points of the screening step (default: the first fit point, the one
+        #: nearest the centre of the operating range; see :func:`~.pipeline.choose_fit_ops`)
         self.st = settings or SelectorSettings()
+        self.screen_ops = list(fit_ops)[:max(1, int(self.st.screen_ops))] if fit_ops else []
         self.progress = progress or (lambda m: None)
         self.history: list[dict] = []
         self.screens: list[list[dict]] = []
@@ -84,6 +99,50 @@ class Selector:
         self.sig_mask = sig_mask
         self.fit_seconds = 0.0
         self.screen_seconds = 0.0
+        #: chi2 inflation from correlated cells, set from the model as given (:meth:`set_phi`)
+        self.phi = 1.0
+
+    def set_phi(self, comps) -> float:
+        """Effective-sample-size factor of the residual from its lag-1 autocorrelation.
+
+        Neighbouring crank windows (and overlapping filter bands) share
+        envelope tails, so residual cells are not independent; for an AR(1)
+        sequence the variance of a sum is ``(1 + rho) / (1 - rho)`` times the
+        independent one. ``rho`` is the residual's correlation between
+        adjacent windows (circular), pooled over bands and operating points.
+        """
+        num = den = 0.0
+        for c in comps:
+            z = np.asarray(c.z, float)
+            num += float(np.sum(z * np.roll(z, 1, axis=1)))
+            den += float(np.sum(z * z))
+        rho = min(max(num / den if den > 0 else 0.0, 0.0), 0.8)
+        self.phi = (1.0 + rho) / (1.0 - rho)
+        return self.phi
+
+    def features_of(self, name: str) -> str:
+        """Which residual features carry candidate ``name``'s signature ("all" or "scatter")."""
+        return getattr(self.p.library[name], "signature_features", "all")
+
+    def res(self, comps, name: str | None = None) -> np.ndarray:
+        """Residual vector of ``comps`` on the features of candidate ``name`` (all if None).
+
+        A stochastic candidate (cycle-to-cycle combustion variation) is judged on the
+        scatter features only: its effect on the cycle means is one random draw, and
+        picking the best of several draws would reward luck.
+        """
+        if name is not None and self.features_of(name) == "scatter":
+            return np.concatenate([np.asarray(c.scatter_z, float) for c in comps])
+        return self.p.residual(comps)
+
+    def phi_of(self, name: str | None) -> float:
+        # the few scatter features (one per band) are treated as independent
+        return 1.0 if name is not None and self.features_of(name) == "scatter" else self.phi
+
+    def lr_threshold(self, k: int, n_tests: int) -> float:
+        """Chi-square drop (effective units) a ``k``-parameter addition needs (Bonferroni)."""
+        from scipy.stats import chi2 as chi2_dist
+        return float(chi2_dist.isf(self.st.alpha / max(int(n_tests), 1), max(int(k), 1)))
 
     # -- helpers ------------------------------------------------------------
     def _params(self, names):
@@ -102,7 +161,7 @@ class Selector:
         r = self.p.residual(comps)
         k = sum(self.p.library[n].n_params for n in model) + 1
         return FitResult(model=model, chi2=float(r @ r), n=r.size, k=k, comparisons=comps,
-                         jac=jac, nfev=nfev)
+                         jac=jac, nfev=nfev, phi=self.phi)
 
     def evaluate(self, model: dict, label="") -> FitResult:
         comps = self.p.compare([model], self.ops, label)[0]
@@ -124,6 +183,11 @@ class Selector:
         names = list(names)
         if not names:
             return self.evaluate({}, label)
+        new = self.p.library[names[-1]]
+        if new.kind == "model" and new.n_params == 1:
+            out = self._fit_1d(names, start_models, label)
+            self.fit_seconds += time.perf_counter() - t0
+            return out
         starts = [self._u_from_model(names, m) for m in start_models]
         # multiple starts: evaluate them together, refine the best
         res0 = self.p.compare([self._model_from_u(names, start_models[0], u) for u in starts],
@@ -176,13 +240,135 @@ class Selector:
         self.fit_seconds += time.perf_counter() - t0
         return out
 
+    def _fit_1d(self, names, start_models, label) -> FitResult:
+        """One model parameter (the last term's), the others held at their warm values.
+
+        Simulations are the cost, so the search runs on a surrogate: the
+        residual *vector* is interpolated quadratically through the best
+        evaluated point and its neighbours (every start is an evaluation),
+        its chi2 minimised on a fine grid, and only that minimum confirmed
+        with a real simulation; repeated ``refine_1d`` times or until the
+        step is below 0.005 in unit coordinates. The CI95 is the profile
+        interval ``chi2 <= chi2_min + 3.84 s^2 phi`` on the same surrogate
+        (with ``s^2 = max(1, chi2_min / (n - k))``: misfit widens it).
+        """
+        name = names[-1]
+        par = self.p.library[name].parameters[0]
+        template = {n: dict(v) for n, v in start_models[0].items()}
+        pts: dict = {}
+
+        def model_at(u):
+            m = {n: dict(v) for n, v in template.items()}
+            m.setdefault(name, {})[par.name] = par.from_unit(u)
+            return m
+
+        def run(us, tag):
+            us = [round(float(min(max(u, 0.0), 1.0)), 6) for u in us]
+            todo = sorted({u for u in us if u not in pts})
+            if todo:
+                comps = self.p.compare([model_at(u) for u in todo], self.ops, f"{label} {tag}")
+                for u, c in zip(todo, comps):
+                    r = self.res(c, name)
+                    pts[u] = (r, float(r @ r), c)
+
+        run([par.to_unit(m[name][par.name]) for m in start_models], "starts")
+        for _ in range(max(self.st.refine_1d, 0)):
+            us = np.array(sorted(pts))
+            ub = min(pts, key=lambda u: pts[u][1])
+            u_new = self._surrogate_min(us, pts, ub)
+            if u_new is None or min(abs(u_new - u) for u in us) < 0.005:
+                break
+            run([u_new], "confirm")
+        ub = min(pts, key=lambda u: pts[u][1])
+        r, chi2, comps = pts[ub]
+        model = model_at(ub)
+        # Jacobian from the surrogate (for the report); the CI comes from the profile
+        us = np.array(sorted(pts))
+        J = self._surrogate_slope(us, pts, ub)
+        out = self._result(model, comps, jac=J[:, None] if J is not None else None, nfev=len(pts))
+        phi_keep = self.phi
+        self.phi = self.phi_of(name)
+        try:
+            masked = FitResult(model=model, chi2=chi2, n=r.size, k=out.k, comparisons=comps,
+                               phi=self.phi)
+            lo, hi = self._profile_ci(us, pts, ub, masked)
+        finally:
+            self.phi = phi_keep
+        ci = {n: {} for n in model}
+        for n, vals in model.items():
+            for p_ in self.p.library[n].parameters:
+                ci[n][p_.name] = [vals[p_.name], vals[p_.name]]
+        ci[name][par.name] = [par.from_unit(lo), par.from_unit(hi)]
+        out.ci95 = ci
+        out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
+                       "values": [par.from_unit(u) for u in us]}
+        return out
+
+    @staticmethod
+    def _neighbours(us, ub):
+        i = int(np.searchsorted(us, ub))
+        if us.size < 3:
+            return None
+        i = min(max(i, 1), us.size - 2)
+        return us[i - 1:i + 2]
+
+    def _quad(self, us, pts, ub):
+        """(u0, u1, u2) and the quadratic surrogate r(u) through them."""
+        tri = self._neighbours(us, ub)
+        if tri is None:
+            return None, None
+        R = [pts[u][0] for u in tri]
+
+        def r_at(u):
+            u = np.atleast_1d(u)[:, None]
+            l0 = (u - tri[1]) * (u - tri[2]) / ((tri[0] - tri[1]) * (tri[0] - tri[2]))
+            l1 = (u - tri[0]) * (u - tri[2]) / ((tri[1] - tri[0]) * (tri[1] - tri[2]))
+            l2 = (u - tri[0]) * (u - tri[1]) / ((tri[2] - tri[0]) * (tri[2] - tri[1]))
+            return l0 * R[0] + l1 * R[1] + l2 * R[2]
+        return tri, r_at
+
+    def _surrogate_min(self, us, pts, ub):
+        tri, r_at = self._quad(us, pts, ub)
+        if tri is None:
+            return None
+        # search between the outer neighbours of the best point, never past them
+        grid = np.linspace(tri[0], tri[2], 241)
+        chi = np.sum(r_at(grid) ** 2, axis=1)
+        return float(grid[int(np.argmin(chi))])
+
+    def _surrogate_slope(self, us, pts, ub):
+        tri, r_at = self._quad(us, pts, ub)
+        if tri is None:
+            return None
+        h = 1e-4
+        return (r_at(ub + h)[0] - r_at(ub - h)[0]) / (2 * h)
+
+    def _profile_ci(self, us, pts, ub, res: FitResult):
+        """Unit-coordinate profile CI95 around ``ub`` (surrogate near the minimum,
+        linear interpolation of the evaluated chi2 farther out)."""
+        s2 = max(1.0, res.chi2 / self.phi / max(res.n / self.phi - res.k, 1.0))
+        limit = res.chi2 + 3.84 * s2 * self.phi
+        tri, r_at = self._quad(us, pts, ub)
+        grid = np.linspace(0.0, 1.0, 2001)
+        chi = np.interp(grid, us, [pts[u][1] for u in us])
+        if tri is not None:
+            m = (grid >= tri[0]) & (grid <= tri[2])
+            chi[m] = np.minimum(np.sum(r_at(grid[m]) ** 2, axis=1), np.maximum(chi[m], res.chi2))
+        k = int(np.argmin(np.abs(grid - ub)))
+        a = b = k
+        while a > 0 and chi[a - 1] <= limit:
+            a -= 1
+        while b < grid.size - 1 and chi[b + 1] <= limit:
+            b += 1
+        return float(grid[a]), float(grid[b])
+
     def _ci95(self, names, u, res: FitResult) -> dict:
         if res.jac is None or res.jac.size == 0:
             return {}
         J = res.jac
         p = J.shape[1]
-        s2 = max(1.0, res.chi2 / max(res.n - p - 1, 1))
-        cov = np.linalg.pinv(J.T @ J) * s2
+        s2 = max(1.0, res.chi2 / self.phi / max(res.n / self.phi - p - 1, 1))
+        cov = np.linalg.pinv(J.T @ J) * s2 * self.phi
         out: dict = {}
         for i, (n, par) in enumerate(self._params(names)):
             d = 1.96 * math.sqrt(max(cov[i, i], 0.0))
@@ -214,16 +400,24 @@ class Selector:
         """Score each candidate not in the model; best first."""
         import time
         t0 = time.perf_counter()
+        ops_keep = self.ops
         try:
+            if self.screen_ops and list(self.screen_ops) != list(self.ops):
+                # screening (a grid per candidate) runs at fewer operating points than the
+                # fit: at nine points it would otherwise be most of the cost
+                self.ops = list(self.screen_ops)
+                current = self.evaluate(current.model, "screen reference")
             return self._screen(current, exclude)
         finally:
+            self.ops = ops_keep
             self.screen_seconds += time.perf_counter() - t0
 
     def _screen(self, current: FitResult, exclude: set) -> list[dict]:
-        r0 = self.p.residual(current.comparisons)
-        chi0 = float(r0 @ r0)
+        r0 = r0_all = self.p.residual(current.comparisons)
+        chi0 = chi0_all = float(r0 @ r0)
         rows = []
         probes_models, probe_meta = [], []
+        grid_models = []
         for name, cand in self.p.library.items():
             if name in exclude or name in current.model:
                 continue
@@ -233,8 +427,10 @@ class Selector:
                 comps = self.p.compare(models, self.ops, f"screen {name}")
                 chis = [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
                 i = int(np.argmin(chis))
-                rows.append({"candidate": name, "score": chi0 - chis[i], "start": grid[i],
+                rows.append({"candidate": name, "score": chi0_all - chis[i], "start": grid[i],
                              "starts": [grid[i]], "method": "grid"})
+            elif cand.n_params == 1 and self.st.screen_grid > 0:
+                grid_models.append((name, cand))
             else:
                 for par in cand.parameters:
                     base = {p.name: (p.nominal if p.nominal is not None else p.start_value)
@@ -252,11 +448,46 @@ class Selector:
                         vals[par.name] = par.from_unit(u1)
                         probes_models.append({**current.model, name: vals})
                         probe_meta.append((name, par, base, u0, u1))
+        if grid_models:
+            # one-parameter model physics: its response over an even grid of the bounds
+            # (slap is not linear in clearance or friction; a single small probe can miss
+            # a candidate whose effect only grows past it). One simulation per point and
+            # operating point, all reused as the starts of the fit.
+            us = (np.arange(self.st.screen_grid) + 0.5) / self.st.screen_grid
+            models, meta = [], []
+            for name, cand in grid_models:
+                par = cand.parameters[0]
+                for u in us:
+                    models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
+                    meta.append((name, par, float(u)))
+            comps = self.p.compare(models, self.ops, "sensitivities")
+            by: dict = {}
+            for (name, par, u), c in zip(meta, comps):
+                by.setdefault(name, []).append((u, self.res(c, name)))
+            for name, cand in grid_models:
+                r_ref = self.res(self.absent(current, name).comparisons, name)
+                chi_ref = float(r_ref @ r_ref)
+                pts = by[name]
+                chis = [float(r @ r) for _, r in pts]
+                i = int(np.argmin(chis))
+                sgn = pts[i][1] - r_ref
+                corr = -float(r_ref @ sgn) / math.sqrt(max(float(sgn @ sgn) * chi_ref, 1e-300))
+                par = cand.parameters[0]
+                starts = [{par.name: par.from_unit(u)} for u, _ in pts]
+                rows.append({"candidate": name, "score": (chi_ref - chis[i]) * self.phi / self.phi_of(name),
+                             "start": starts[i], "starts": starts, "method": "grid",
+                             "correlation": corr, "features": self.features_of(name)})
         if probes_models:
             comps = self.p.compare(probes_models, self.ops, "sensitivities")
             best: dict = {}
             for (name, par, base, u0, u1), c in zip(probe_meta, comps):
                 r1 = self.p.residual(c)
+                r0 = r0_all
+                if self.p.cycles_for({name: base}) != self.p.cycles_for({}):
+                    # a candidate simulated over more cycles is compared with the current
+                    # model over as many (else averaging alone would look like a signature)
+                    r0 = self.p.residual(self.absent(current, name).comparisons)
+                chi0 = float(r0 @ r0)
                 s = r1 - r0                       # secant signature of this probe
                 ss = float(s @ s)
                 chi1 = float(r1 @ r1)
@@ -287,6 +518,28 @@ class Selector:
                                                                    "correlation")} for r in rows])
         return rows
 
+    def absent(self, current: FitResult, name: str) -> FitResult:
+        """``current`` with candidate ``name`` at its "absent" values, simulated as the
+        candidate's fits are (same cycles): the reference of its likelihood-ratio test."""
+        cand = self.p.library[name]
+        if any(p.nominal is None for p in cand.parameters) or \
+                self.p.cycles_for({name: cand.nominal_values()}) == self.p.cycles_for({}):
+            return current
+        return self.evaluate({**current.model, name: cand.nominal_values()}, f"{name} absent")
+
+    def _ci_excludes_nominal(self, f: FitResult, name: str) -> bool:
+        """True unless some parameter's CI95 holds the value meaning "absent" for all
+        of the candidate's parameters (then the data cannot tell it from absent)."""
+        cand = self.p.library[name]
+        ci = f.ci95.get(name, {})
+        inside = []
+        for par in cand.parameters:
+            if par.nominal is None or par.name not in ci:
+                return True
+            lo, hi = ci[par.name]
+            inside.append(lo <= par.nominal <= hi)
+        return not all(inside)
+
     # -- selection ----------------------------------------------------------
     def select(self, base: FitResult | None = None) -> FitResult:
         st = self.st
@@ -296,10 +549,18 @@ class Selector:
         rejected: set = set()
         while len(cur.model) < st.max_terms:
             rows = self.screen(cur, rejected)
-            logn = math.log(max(cur.n, 2))
-            short = [r for r in rows
-                     if r["score"] > self.p.library[r["candidate"]].n_params * logn + st.bic_margin]
-            short = short[:st.shortlist]
+            n_tests = max(len(rows), 1)
+            # the screen sees a coarse grid of a response that can be sharp (pin offset,
+            # clearance): any candidate that improves on it at all may be shortlisted; the
+            # fit must then pass the full likelihood-ratio test. ``shortlist`` bounds the
+            # fits that need simulations; post-simulation filters cost none, so every one
+            # whose screen passes half the test's threshold is fitted.
+            models_ok = [r for r in rows if self.p.library[r["candidate"]].kind == "model"
+                         and r["score"] > 0]
+            short = models_ok[:st.shortlist]
+            short += [r for r in rows if self.p.library[r["candidate"]].kind == "filter" and
+                      r["score"] / self.phi >
+                      0.5 * self.lr_threshold(self.p.library[r["candidate"]].n_params, n_tests)]
             if not short:
                 self.progress("  no candidate's signature matches the remaining residual")
                 break
@@ -308,32 +569,64 @@ class Selector:
                 name = r["candidate"]
                 self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
                               f"(screen score {r['score']:.1f})")
-                starts = [{**cur.model, name: s} for s in r["starts"]]
                 cand = self.p.library[name]
-                if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1:
+                rs = r["starts"]
+                if r.get("method") == "grid" and cand.kind == "model" and \
+                        list(self.screen_ops) != list(self.ops) and len(rs) > 3:
+                    # the other fit points have not seen the grid: start from the bracket
+                    # around the screen's best point only
+                    i = rs.index(r["start"])
+                    i = min(max(i, 1), len(rs) - 2)
+                    rs = rs[i - 1:i + 2]
+                starts = [{**cur.model, name: s} for s in rs]
+                if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
+                        and r.get("method") != "grid":
                     # multiple starts over the whole range: slap responses are not smooth
                     # in every parameter, and a local refit can stop at a side minimum
                     par = cand.parameters[0]
                     for u in np.linspace(0.0, 1.0, st.grid_starts + 2)[1:-1]:
                         starts.append({**cur.model, name: {par.name: par.from_unit(u)}})
+                if cand.kind == "model" and cand.n_params == 1 and cand.parameters[0].nominal is not None:
+                    # "absent" is a point of the profile (the current model: no new simulation)
+                    starts.append({**cur.model, name: {cand.parameters[0].name: cand.parameters[0].nominal}})
                 f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
                 fits.append((f, name))
                 self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,
                                      "bic": f.bic, "values": f.model})
-            f, name = min(fits, key=lambda t: t[0].bic)
-            explained = (self.excess_on_mask(cur.comparisons) - self.excess_on_mask(f.comparisons)) \
+            # each fit against its own "absent" reference (same cycles); the largest
+            # effective BIC gain wins
+            scored = []
+            for f_, name_ in fits:
+                ref_ = self.absent(cur, name_)
+                ph = self.phi_of(name_)
+                r_ref, r_f = self.res(ref_.comparisons, name_), self.res(f_.comparisons, name_)
+                drop_ = float(r_ref @ r_ref - r_f @ r_f) / ph
+                k_ = self.p.library[name_].n_params
+                scored.append((-drop_ + k_ * math.log(max(r_f.size / ph, 2.0)), f_, name_, ref_, drop_))
+            d_bic, f, name, ref, drop = min(scored, key=lambda t: t[0])
+            k_new = self.p.library[name].n_params
+            thr = self.lr_threshold(k_new, n_tests)
+            excludes = self._ci_excludes_nominal(f, name)
+            explained = (self.excess_on_mask(ref.comparisons) - self.excess_on_mask(f.comparisons)) \
                 / max(excess0, 1e-9)
-            ok = f.bic < cur.bic - st.bic_margin and explained >= st.min_explained
+            ok = (drop >= thr and d_bic < -st.bic_margin
+                  and explained >= st.min_explained and excludes)
             self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
                                  "chi2": f.chi2, "bic": f.bic, "explained": explained,
-                                 "candidate": name})
+                                 "lr_drop": drop, "lr_threshold": thr, "candidate": name})
             if not ok:
-                self.progress(f"  best addition {name} does not pass (dBIC {f.bic - cur.bic:.1f}, "
-                              f"explains {explained:.0%} of the located excess)")
+                self.progress(f"  best addition {name} does not pass (LR drop {drop:.1f} vs "
+                              f"{thr:.1f}, dBIC {d_bic:.1f}, explains {explained:.0%} "
+                              f"of the located excess, CI95 excludes 'absent': {excludes})")
                 break
-            self.progress(f"  added {name}: BIC {cur.bic:.1f} -> {f.bic:.1f}")
-            f.evidence_step = {"delta_bic": f.bic - cur.bic, "explained": explained,
+            self.progress(f"  added {name}: LR drop {drop:.1f} (threshold {thr:.1f}), "
+                          f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
+            f.evidence_step = {"delta_bic": d_bic, "explained": explained,
+                               "lr_chi2_drop": drop, "lr_threshold": thr,
+                               "tests": n_tests, "chi2_inflation_phi": self.phi,
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
+            # a one-parameter refit holds the earlier terms fixed: keep their intervals
+            f.ci95 = {**{n: v for n, v in cur.ci95.items() if n in f.model}, name: f.ci95.get(name, {})}
             cur = f
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
@@ -347,7 +640,8 @@ class Selector:
                 f = self.fit(list(rest), [rest], label=f"prune {name}")
                 self.history.append({"step": "prune-try", "model": list(rest), "chi2": f.chi2,
                                      "bic": f.bic})
-                if f.bic <= cur.bic:
+                k_t = self.p.library[name].n_params
+                if (f.chi2 - cur.chi2) / self.phi < self.lr_threshold(k_t, len(self.p.library)):
                     self.progress(f"  pruned {name}: BIC {cur.bic:.1f} -> {f.bic:.1f}")
                     self.history.append({"step": "prune", "candidate": name, "bic": f.bic})
                     getattr(self, "evidence", {}).pop(name, None)

@@ -24,7 +24,9 @@ import numpy as np
 __all__ = ["SimSettings", "Simulator", "SimJob"]
 
 KEEP_CHANNELS = ("accel", "tacho", "pressure_1", "crank_angle")
-_CACHE_VERSION = 1
+_CACHE_VERSION = 3
+#: model runs: the cycles used start half a cycle into the run (see :func:`_run_job`)
+CYCLE_PHASE_DEG = 360.0
 
 
 @dataclass(frozen=True)
@@ -113,8 +115,16 @@ def _run_job(engine_map: dict, speed: float, load: float, cycles: int, seed: int
     from ..engine_model import Engine
     from ..engine_model.simulate import simulate
     eng = Engine.from_dict(engine_map)
-    kw = dict(cycles=int(cycles), warmup_cycles=int(st.warmup_cycles), fs=float(st.fs), seed=int(seed),
-              outputs="minimal")
+    # The slap model is not periodic cycle by cycle, so gluing a run's end to its start
+    # (against filter edge effects) makes an artefact at the glue, firing TDC of cylinder
+    # 1, where the loudest slap is (measured: z 5.5 in 400-800 Hz at 710-730 deg on a null
+    # trial). Instead one more cycle is run and the cycles used start 360 deg after the
+    # warm-up: half a cycle of real run before and after them. (Starting them 360 deg
+    # into the warm-up instead, at no extra cost, left too little settling: the first
+    # half cycle is a start-up transient.)
+    roll = True
+    kw = dict(cycles=int(cycles) + 1, warmup_cycles=int(st.warmup_cycles), fs=float(st.fs),
+              seed=int(seed), outputs="minimal")
     blk = _block(st.block, eng)
     if blk is not None:
         kw["block"] = blk
@@ -123,7 +133,8 @@ def _run_job(engine_map: dict, speed: float, load: float, cycles: int, seed: int
     t0 = time.perf_counter()
     rec = simulate(eng, float(speed), float(load), **kw)
     out = {"_elapsed_s": time.perf_counter() - t0, "_speed_rpm": rec.speed_rpm,
-           "_load_Nm": rec.load_Nm, "_engine": rec.engine}
+           "_load_Nm": rec.load_Nm, "_engine": rec.engine,
+           "_phase_deg": CYCLE_PHASE_DEG if roll else 0.0}
     if "accel" not in rec.channels:
         from ..config import PistonslapError
         raise PistonslapError("the simulation has no 'accel' channel: explain needs a flexible "
@@ -139,7 +150,8 @@ def _to_recording(d: dict):
     from ..recording import Channel, Recording
     chans = {n: Channel(v[0], v[1], v[2], v[3]) for n, v in d.items() if not n.startswith("_")}
     return Recording(float(d["_speed_rpm"]), float(d["_load_Nm"]), str(d["_engine"]), "simulation",
-                     chans, description="explain model evaluation")
+                     chans, description="explain model evaluation",
+                     truth={"cycle_phase_deg": float(d.get("_phase_deg", 0.0))})
 
 
 class Simulator:
@@ -191,7 +203,8 @@ class Simulator:
                     z = np.load(p, allow_pickle=False)
                     meta = json.loads(str(z["_meta"]))
                     d = {"_speed_rpm": meta["speed_rpm"], "_load_Nm": meta["load_Nm"],
-                         "_engine": meta["engine"], "_elapsed_s": 0.0}
+                         "_engine": meta["engine"], "_elapsed_s": 0.0,
+                         "_phase_deg": float(meta.get("phase_deg", 0.0))}
                     for n, info in meta["channels"].items():
                         d[n] = (z[n], info["fs"], info["unit"], info["quantity"])
                     self._mem[key] = d
@@ -205,6 +218,7 @@ class Simulator:
         if not self.cache_dir:
             return
         meta = {"speed_rpm": d["_speed_rpm"], "load_Nm": d["_load_Nm"], "engine": d["_engine"],
+                "phase_deg": float(d.get("_phase_deg", 0.0)),
                 "channels": {n: {"fs": v[1], "unit": v[2], "quantity": v[3]}
                              for n, v in d.items() if not n.startswith("_")}}
         arrays = {n: v[0] for n, v in d.items() if not n.startswith("_")}
@@ -244,5 +258,8 @@ class Simulator:
                 self.sim_seconds += float(d.get("_elapsed_s", 0.0))
                 self._store(k, d)
             self.n_run += len(items)
-            self.seconds += time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            self.seconds += dt
+            self.progress(f"    {len(items)} simulation(s) in {dt:.1f} s "
+                          f"({self.n_run} run, {self.n_hit} cached so far)")
         return [_to_recording(self._mem[k]) for k in keys]
