@@ -2,6 +2,7 @@
 engine (two-way) beside the rigid-block engine, mesh convergence, interface effect.
 
     python benchmarks/bench_fe_block.py [--block 3sfe_coarse] [--repeats 2] [--skip-convergence]
+                                        [--full-convergence]
 
 Prints medians; the machine is shared, so timings are noisy.
 """
@@ -152,12 +153,51 @@ def interface_effect(radii=(0.005, 0.008, 0.012)):
                   f"mode shift mean {np.mean(shift):+.2f} %, max {np.max(np.abs(shift)):.2f} % (first 12 modes)")
 
 
+def full_block_convergence(block_name="3sfe_sweep", n_modes=40,
+                           meshes=((0.05, 0.02, 0.6), (0.035, 0.014, 0.5), (0.025, 0.01, 0.4),
+                                   (0.018, 0.007, 0.35))):
+    """Clamped modes of the whole 4-cylinder block (no patches) vs mesh size, the block's own
+    geometry; modes compared in order against the finest mesh (several minutes)."""
+    import dataclasses
+
+    from pistonslap.engine_model.engine import load_engine
+    from pistonslap.engine_model.model import skirt_heights_at_tdc
+    from pistonslap.fe_block.config import load_block_config
+    from pistonslap.fe_block.fe import build_full_model
+    from pistonslap.fe_block.frf import full_modes
+
+    eng = load_engine()
+    base = load_block_config(block_name)
+    rows = []
+    for maxh, hb, grading in meshes:
+        mesh = dataclasses.replace(base.mesh, maxh=maxh, maxh_bore=hb, maxh_sensor=hb, grading=grading)
+        cfg = dataclasses.replace(base, mesh=mesh)
+        t0 = time.perf_counter()
+        full = build_full_model(cfg, eng.bore, eng.cylinder_spacing, eng.n_cylinders,
+                                skirt_heights_at_tdc(eng), with_patches=False)
+        f, _ = full_modes(full, n_modes)
+        rows.append((maxh, hb, grading, full.K.shape[0], time.perf_counter() - t0, f))
+        print(f"  built maxh {maxh} in {rows[-1][4]:.0f} s", flush=True)
+    ref = rows[-1][-1]
+    band = (ref >= 400.0) & (ref <= 4000.0)
+    print(f"[full-convergence] block {block_name!r}, order {base.mesh.order}, clamped feet, no patches; "
+          f"modes in order vs the finest mesh, 400-4000 Hz ({int(band.sum())} modes there)")
+    print("  maxh   maxh_bore grading   DOFs    time_s  f1..f8 (Hz)                                  "
+          "mean|df| %  max|df| %")
+    for maxh, hb, grading, n, t, f in rows:
+        dev = np.abs(f[band] / ref[band] - 1) * 100
+        print(f"  {maxh:.3f}  {hb:.3f}     {grading:.2f}  {n:8d} {t:7.0f}   {np.array2string(f[:8], precision=0)}"
+              f"  {dev.mean():6.2f}     {dev.max():6.2f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--block", default="3sfe_coarse",
                     help="block YAML (3sfe, the seed-like fine mesh, takes ~15+ min to build once)")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--skip-convergence", action="store_true")
+    ap.add_argument("--full-convergence", action="store_true",
+                    help="also the whole block's modes vs mesh size (4 meshes, ~15 min)")
     args = ap.parse_args(argv)
 
     from pistonslap.engine_model.engine import load_engine
@@ -177,6 +217,8 @@ def main(argv=None):
     if not args.skip_convergence:
         convergence_table()
         interface_effect()
+    if args.full_convergence:
+        full_block_convergence()
 
 
 if __name__ == "__main__":
