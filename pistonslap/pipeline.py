@@ -770,6 +770,6 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run simulations on a Dask cluster")
     p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
     p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 4, at least 4)")
-    p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_coarse)")
+    p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_sweep)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
