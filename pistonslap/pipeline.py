@@ -43,7 +43,7 @@ from .config import ConfigError, PistonslapError, check_choice, check_range
 #: channels kept from every simulation (the rest is not needed downstream)
 KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
-PIPELINE_SCHEMA = 2
+PIPELINE_SCHEMA = 3
 MARKER = "run.json"
 
 
@@ -97,6 +97,10 @@ class RunConfig:
     #: reference MLP1's inputs to the engine's own normal level measured on the
     #: calibration recordings (classifiers.reference_gain); False = gain 1 (the seed)
     level_reference: bool = True
+    #: what MLP1 reads: log amplitudes relative to the simulated normal engine at the nearest
+    #: operating point ("normal"; chosen by the simulation-only CV of the paper study:
+    #: Eq. (6) 0.10 against 0.23) or the amplitudes as they are ("none", the seed)
+    amplitude_reference: str = "normal"
     #: what the PNN reads: phases of the harmonics' excess over the simulated normal
     #: engine ("normal") or of the harmonics as they are ("none", the seed)
     phase_reference: str = "normal"
@@ -113,6 +117,7 @@ class RunConfig:
         check_range("n_phase", self.n_phase, 1, 10)
         check_choice("severity_inputs", self.severity_inputs, ("envelope_rms", "harmonics"))
         check_choice("phase_reference", self.phase_reference, ("normal", "none"))
+        check_choice("amplitude_reference", self.amplitude_reference, ("normal", "none"))
         if not isinstance(self.level_reference, bool):
             raise ConfigError("level_reference", self.level_reference, "true or false")
 
@@ -432,7 +437,8 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     """Feature selection, hidden sizes, fit; returns (pipeline, info dict)."""
     from .classifiers import (PNN, DetectionMLP, DiagnosisPipeline, SeverityMLP, build_seed_design,
                               envelope_rms, fitness, severity_from_clearance_ratio)
-    from .classifiers.diagnosis import excess_phases, normal_baseline
+    from .classifiers.diagnosis import (excess_log_amplitudes, excess_phases, normal_amplitudes,
+                                        normal_baseline)
     from .signal import feature_variation_std, select_amplitude_features, select_phase_features
     timings = {}
     t = time.perf_counter()
@@ -455,17 +461,25 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     # reference of the PNN's phases and of the level (against the calibration recordings)
     hidx = np.array([i for i, r in enumerate(train_rows) if not r["params"].get("slap_cylinders")
                      and not r["params"].get("misfire")], dtype=int)
+    if hidx.size == 0:  # baseline: healthy cases, else every normal-clearance case
+        hidx = np.flatnonzero(base.y_slap == 0)
+    amp_ref = cfg.amplitude_reference if hidx.size else "none"
+    det_X = design.amplitudes
+    # the baseline is the model's own healthy engine: the clean simulations, not the mean of
+    # their perturbed copies (the copies train robustness; their mean is not the model)
+    baseline_data = (base.amplitudes[hidx], base.phases_deg[hidx], base.speed_rpm[hidx], base.load_Nm[hidx])
+    if amp_ref == "normal":  # MLP1's inputs, as DiagnosisPipeline makes them
+        apts, aB = normal_amplitudes(base.amplitudes[hidx], base.speed_rpm[hidx], base.load_Nm[hidx])
+        det_X = excess_log_amplitudes(design.amplitudes, design.speed_rpm, design.load_Nm, apts, aB)
     timings["design_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
     _say(f"GA amplitude selection (k={cfg.k_amplitude}, inside {cfg.cv} CV folds) ...")
-    amp_sel = select_amplitude_features(design.amplitudes, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv,
+    amp_sel = select_amplitude_features(det_X, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv,
                                         seed=cfg.seed, generations=cfg.ga_generations,
                                         population=cfg.ga_population)
     amp_h = tuple(int(i) + 1 for i in amp_sel.selected)
     bslap = base.y_slap == 1
-    if hidx.size == 0:  # phase baseline: healthy cases, else every normal-clearance case
-        hidx = np.flatnonzero(base.y_slap == 0)
     phase_ref = cfg.phase_reference if hidx.size else "none"
     base_ph = base.phases_deg
     if phase_ref == "normal":
@@ -480,16 +494,14 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     t = time.perf_counter()
     ai, pi = np.array(amp_h) - 1, np.array(ph_h) - 1
     _say("hidden-layer sizes / PNN spread by cross-validated Eq. (6) ...")
-    det_tab = _select(DetectionMLP(), design.amplitudes[:, ai], design.y_slap, cfg.hidden_sizes,
+    det_tab = _select(DetectionMLP(), det_X[:, ai], design.y_slap, cfg.hidden_sizes,
                       cv=cfg.cv, seed=cfg.seed, groups=design.case_id)
     ncyl = np.unique(design.cylinder[slap]).size
     pnn_tab = None
     if ncyl > 1:
         loc_ph = design.phases_deg[slap]
         if phase_ref == "normal":
-            h = np.isin(design.case_id, hidx)
-            dpts, dB = normal_baseline(design.amplitudes[h], design.phases_deg[h], design.speed_rpm[h],
-                                       design.load_Nm[h])
+            dpts, dB = normal_baseline(*baseline_data)
             loc_ph = excess_phases(design.amplitudes[slap], loc_ph, design.speed_rpm[slap],
                                    design.load_Nm[slap], dpts, dB)
         pnn_tab = _select(PNN(), loc_ph[:, pi], design.cylinder[slap], cfg.spreads,
@@ -526,9 +538,9 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         locator=PNN(spread=pnn_tab.best) if pnn_tab else PNN(),
         rater=sev_template.set_params(hidden_layer_sizes=sev_best),
         amplitude_harmonics=amp_h, phase_harmonics=ph_h, signal_settings=signal_settings(cfg),
-        severity_inputs=cfg.severity_inputs, phase_reference=phase_ref,
+        severity_inputs=cfg.severity_inputs, phase_reference=phase_ref, amplitude_reference=amp_ref,
         severity_floor=severity_from_clearance_ratio(1.0),
-    ).fit(**design.fit_kwargs(), baseline_rows=np.isin(design.case_id, hidx))
+    ).fit(**design.fit_kwargs(), baseline_data=baseline_data)
     timings["fit_s"] = time.perf_counter() - t
     st = pipe.stages(design.amplitudes, design.phases_deg, design.speed_rpm, design.load_Nm)
     # set after fitting and the training-fit scores: training rows are on the model's scale
@@ -553,6 +565,7 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         "amplitude_selection": amp_sel.to_dict(), "phase_selection": ph_sel.to_dict(),
         "amplitude_harmonics": list(amp_h), "phase_harmonics": list(ph_h),
         "severity_inputs": cfg.severity_inputs, "phase_reference": phase_ref,
+        "amplitude_reference": amp_ref,
         "level_reference": {"on": cfg.level_reference, "gain": gain, "points": gain_points},
         "hidden_size": {"detector": det_tab.rows(), "detector_best": det_tab.best,
                         "pnn_spread": pnn_tab.rows() if pnn_tab else [],

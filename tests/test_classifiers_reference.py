@@ -175,3 +175,34 @@ def test_reference_gain_from_normal_recordings_of_another_engine(train):
     del nobase.baseline_
     with pytest.raises(ValueError, match="no normal baseline"):
         nobase.reference_gain_from(normal.amplitudes, normal.speed_rpm, normal.load_Nm)
+
+
+def test_amplitude_reference_reads_log_ratio_to_the_normal_engine(train, tmp_path):
+    from pistonslap.classifiers.diagnosis import excess_log_amplitudes, normal_amplitudes
+
+    A = np.array([[2.0, 1.0], [4.0, 3.0], [1.0, 5.0]])
+    pts, M = normal_amplitudes(A, [2000.0, 2000.4, 3000.0], [80.0, 80.0, 80.0])
+    np.testing.assert_allclose(M, [[3.0, 2.0], [1.0, 5.0]])
+    X = excess_log_amplitudes([[30.0, 2.0], [1.0, 50.0]], [2100.0, 2900.0], [80.0, 80.0], pts, M, gain=1.0)
+    np.testing.assert_allclose(X, [[1.0, 0.0], [0.0, 1.0]], atol=1e-12)
+
+    normal = train.y_slap == 0
+    data = (train.amplitudes[normal], train.phases_deg[normal], train.speed_rpm[normal], train.load_Nm[normal])
+    ref = DiagnosisPipeline(severity_inputs="envelope_rms", amplitude_reference="normal").fit(
+        **train.fit_kwargs(), baseline_data=data)
+    test = make_cases([2000.0] * 4, [80.0] * 4, [3.0, 6.0, 1.0, 1.0], [1, 3, 0, 0])
+    p = ref.detect(test.amplitudes, test.speed_rpm, test.load_Nm)
+    assert (p[:2] >= 0.5).all() and (p[2:] < 0.5).all()
+    # a louder chain, referenced back by the gain, reads the same
+    loud = copy.deepcopy(ref).set_params(reference_gain=0.25)
+    np.testing.assert_allclose(loud.detect(4.0 * test.amplitudes, test.speed_rpm, test.load_Nm), p, rtol=1e-9)
+    with pytest.raises(ValueError, match="speed_rpm and load_Nm"):
+        ref.detect(test.amplitudes)
+    ref.save(tmp_path / "m")
+    back = DiagnosisPipeline.load(tmp_path / "m")
+    assert back.amplitude_reference == "normal"
+    np.testing.assert_allclose(back.detect(test.amplitudes, test.speed_rpm, test.load_Nm), p)
+    got = back.diagnose(test.amplitudes, test.phases_deg, test.speed_rpm, test.load_Nm)
+    assert [d["slap"] for d in got] == [True, True, False, False]
+    with pytest.raises(ValueError, match="amplitude_reference"):
+        clone(ref).set_params(amplitude_reference="x").fit(**train.fit_kwargs())

@@ -114,6 +114,38 @@ def normal_baseline(amplitudes, phases_deg, speed_rpm, load_Nm):
     return upts.astype(float), np.array([C[inv == i].mean(axis=0) for i in range(len(upts))])
 
 
+def normal_amplitudes(amplitudes, speed_rpm, load_Nm):
+    """Mean envelope harmonic amplitudes per operating point (the points of :func:`normal_baseline`).
+
+    Returns
+    -------
+    points : ndarray, shape (m, 2)
+    mean_amplitude : ndarray, shape (m, n_harmonics)
+    """
+    A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+    pts = np.column_stack([np.round(np.asarray(speed_rpm, dtype=float)),
+                           np.round(np.asarray(load_Nm, dtype=float), 1)])
+    upts, inv = np.unique(pts, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    return upts.astype(float), np.array([A[inv == i].mean(axis=0) for i in range(len(upts))])
+
+
+def excess_log_amplitudes(amplitudes, speed_rpm, load_Nm, points, mean_amplitude, gain=1.0):
+    """log10 of ``gain * A`` over the normal engine's mean amplitudes at the nearest point.
+
+    0 = as loud as the normal engine in that harmonic; the same for every
+    operating point, where raw amplitudes span decades with speed and load.
+
+    Returns
+    -------
+    ndarray, shape (n, n_harmonics)
+    """
+    A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+    ref = np.asarray(mean_amplitude, dtype=float)[nearest_point(points, speed_rpm, load_Nm)]
+    tiny = np.finfo(float).tiny
+    return np.log10(np.maximum(float(gain) * A, tiny) / np.maximum(ref, tiny))
+
+
 def nearest_point(points, speed_rpm, load_Nm):
     """Index of the nearest ``points`` row per query: nearest speed first, then nearest load.
 
@@ -177,6 +209,15 @@ class DiagnosisPipeline(BaseEstimator):
         it grows monotonically with clearance, so the linear output
         extrapolates to untrained clearances more steadily.
         ``severity_harmonics`` must be None with ``"envelope_rms"``.
+    amplitude_reference : {"none", "normal"}, default="none"
+        What the detector reads. ``"none"`` (the seed): the amplitudes of
+        ``amplitude_harmonics`` (times ``reference_gain``). ``"normal"``:
+        their log10 ratio to the normal engine's mean amplitudes at the
+        nearest trained operating point (:func:`excess_log_amplitudes`; the
+        training's normal rows, ``baseline_rows`` of :meth:`fit`), so "louder
+        than normal here" reads the same at every speed and load. On the
+        paper study it halved the detector's simulation-only cross-validated
+        Eq. (6) (0.23 -> 0.10).
     phase_reference : {"none", "normal"}, default="none"
         What the PNN reads the phases of. ``"none"`` (the seed): the
         recording's harmonics. ``"normal"``: their excess over the normal
@@ -223,7 +264,7 @@ class DiagnosisPipeline(BaseEstimator):
                  amplitude_harmonics=SEED_AMPLITUDE_HARMONICS, severity_harmonics=None,
                  phase_harmonics=SEED_PHASE_HARMONICS, severity_inputs="harmonics",
                  phase_reference="none", severity_floor=None, reference_gain=1.0,
-                 threshold=0.5, signal_settings=None):
+                 threshold=0.5, signal_settings=None, amplitude_reference="none"):
         self.detector = detector
         self.locator = locator
         self.rater = rater
@@ -232,6 +273,7 @@ class DiagnosisPipeline(BaseEstimator):
         self.phase_harmonics = phase_harmonics
         self.severity_inputs = severity_inputs
         self.phase_reference = phase_reference
+        self.amplitude_reference = amplitude_reference
         self.severity_floor = severity_floor
         self.reference_gain = reference_gain
         self.threshold = threshold
@@ -257,6 +299,17 @@ class DiagnosisPipeline(BaseEstimator):
                              "make the baseline from")
         self.baseline_points_, self.baseline_ = normal_baseline(A[rows], P[rows], speed[rows],
                                                                 load[rows])
+        _, self.baseline_amplitude_ = normal_amplitudes(A[rows], speed[rows], load[rows])
+
+    def _detector_inputs(self, A, speed, load, gain):
+        """MLP1 inputs of full amplitude rows ``A`` (n, n_harmonics)."""
+        amp, _, _ = self._indices(A.shape[1])
+        if self.amplitude_reference != "normal":
+            return float(gain) * A[:, amp]
+        if speed is None or load is None:
+            raise ValueError("detect: amplitude_reference='normal' needs speed_rpm and load_Nm")
+        X = excess_log_amplitudes(A, speed, load, self.baseline_points_, self.baseline_amplitude_, gain)
+        return X[:, amp]
 
     def _locator_phases(self, A, P, speed, load, gain):
         """PNN input phases (deg) of rows ``A``/``P``: referenced to the normal baseline or not."""
@@ -273,6 +326,9 @@ class DiagnosisPipeline(BaseEstimator):
                              "(that input uses every harmonic)")
         if self.phase_reference not in PHASE_REFERENCES:
             raise ValueError(f"phase_reference: got {self.phase_reference!r}; allowed: "
+                             f"{', '.join(PHASE_REFERENCES)}")
+        if self.amplitude_reference not in PHASE_REFERENCES:
+            raise ValueError(f"amplitude_reference: got {self.amplitude_reference!r}; allowed: "
                              f"{', '.join(PHASE_REFERENCES)}")
         f = self.severity_floor
         if f is not None and not (isinstance(f, (int, float, np.floating)) and np.isfinite(f)):
@@ -301,7 +357,7 @@ class DiagnosisPipeline(BaseEstimator):
 
     # ----------------------------------------------------------------- fit
     def fit(self, amplitudes, phases_deg, y_slap, y_cylinder, y_severity, speed_rpm, load_Nm,
-            baseline_rows=None):
+            baseline_rows=None, baseline_data=None):
         """Train the three stages.
 
         Stage 1 trains on every row; stages 2 and 3 on the slap rows only
@@ -323,6 +379,11 @@ class DiagnosisPipeline(BaseEstimator):
             Rows whose mean harmonics per operating point make the normal
             baseline of ``phase_reference="normal"`` (e.g. the healthy rows,
             without misfire); default every normal row (``y_slap == 0``).
+        baseline_data : tuple, optional
+            ``(amplitudes, phases_deg, speed_rpm, load_Nm)`` of other rows to
+            make the baseline from instead (e.g. the clean simulations of the
+            healthy engine, when the training rows are perturbed copies);
+            overrides ``baseline_rows``.
 
         Returns
         -------
@@ -351,18 +412,23 @@ class DiagnosisPipeline(BaseEstimator):
         for stage, cls in zip(_STAGES, (DetectionMLP, PNN, SeverityMLP)):
             if type(getattr(self, stage + "_")) is not cls:
                 raise TypeError(f"{stage}: must be a {cls.__name__} (saving stores its arrays)")
-        # training rows are simulation, on the model's scale: no reference gain in fit
-        self.detector_.fit(A[:, amp], y_slap)
-        # the normal engine's mean harmonics: the PNN's reference (phase_reference="normal")
-        # and the level that reference_gain_from compares recorded normal engines with
+        # the normal engine's mean harmonics: the reference of MLP1 (amplitude_reference) and
+        # the PNN (phase_reference), and the level reference_gain_from compares recordings with
         b = (y_slap == 0) if baseline_rows is None else np.asarray(baseline_rows, dtype=bool).ravel()
         if b.size != A.shape[0]:
             raise ValueError(f"baseline_rows: got {b.size} values; allowed: one per row "
                              f"({A.shape[0]})")
-        for attr in ("baseline_points_", "baseline_"):
+        for attr in ("baseline_points_", "baseline_", "baseline_amplitude_"):
             self.__dict__.pop(attr, None)
-        if b.any() or self.phase_reference == "normal":
+        if baseline_data is not None:
+            bA, bP, bs, bq = self._inputs(*baseline_data, fitted=False)
+            if bA.shape[1] != A.shape[1]:
+                raise ValueError(f"baseline_data: {bA.shape[1]} harmonics; allowed: {A.shape[1]}")
+            self._fit_baseline(bA, bP, bs, bq, np.ones(bA.shape[0], dtype=bool))
+        elif b.any() or "normal" in (self.phase_reference, self.amplitude_reference):
             self._fit_baseline(A, P, speed, load, b)
+        # training rows are simulation, on the model's scale: no reference gain in fit
+        self.detector_.fit(self._detector_inputs(A, speed, load, 1.0), y_slap)
         Ploc = self._locator_phases(A[s], P[s], speed[s], load[s], 1.0)
         self.locator_.fit(Ploc[:, ph], y_cyl[s].astype(int))
         self.rater_.fit(self._rater_inputs(A[s], sev), y_sev[s], speed_rpm=speed[s], load_Nm=load[s],
@@ -400,12 +466,19 @@ class DiagnosisPipeline(BaseEstimator):
                               list(zip(speed.tolist(), load.tolist())))
 
     # ------------------------------------------------------------- stages
-    def detect(self, amplitudes):
-        """Stage 1 output ``p_slap`` per row, shape (n,) (inputs times ``reference_gain``)."""
+    def detect(self, amplitudes, speed_rpm=None, load_Nm=None):
+        """Stage 1 output ``p_slap`` per row, shape (n,) (inputs times ``reference_gain``).
+
+        ``speed_rpm``/``load_Nm`` (float or shape (n,)) are needed with
+        ``amplitude_reference="normal"``.
+        """
         check_is_fitted(self, "detector_")
         A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
-        amp, _, _ = self._indices(self.n_harmonics_)
-        return self.detector_.predict_proba(float(self.reference_gain) * A[:, amp])[:, 1]
+        if speed_rpm is not None:
+            speed_rpm = np.broadcast_to(np.asarray(speed_rpm, dtype=float), (A.shape[0],))
+            load_Nm = np.broadcast_to(np.asarray(load_Nm, dtype=float), (A.shape[0],))
+        X = self._detector_inputs(A, speed_rpm, load_Nm, float(self.reference_gain))
+        return self.detector_.predict_proba(X)[:, 1]
 
     def locate(self, phases_deg, amplitudes=None, speed_rpm=None, load_Nm=None):
         """Stage 2 cylinder per row (whether or not it was detected), shape (n,).
@@ -450,7 +523,7 @@ class DiagnosisPipeline(BaseEstimator):
         """
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
-        p = self.detect(A)
+        p = self.detect(A, speed, load)
         cyl = self.locate(P, A, speed, load)
         sev = self.rate(A, speed, load, cyl)
         return {"p_slap": p, "slap": p >= self.threshold, "cylinder": cyl, "severity": sev,
@@ -473,7 +546,7 @@ class DiagnosisPipeline(BaseEstimator):
         """
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
-        p = self.detect(A)
+        p = self.detect(A, speed, load)
         slap = p >= self.threshold
         # later stages only where slap was found (a normal run at 0 N m is fine)
         cyl = np.zeros(p.size, dtype=int)
@@ -512,6 +585,8 @@ class DiagnosisPipeline(BaseEstimator):
             arrays["baseline:points"] = self.baseline_points_
             arrays["baseline:re"] = self.baseline_.real
             arrays["baseline:im"] = self.baseline_.imag
+            if hasattr(self, "baseline_amplitude_"):
+                arrays["baseline:amp"] = self.baseline_amplitude_
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         blob = buf.getvalue()
@@ -522,6 +597,7 @@ class DiagnosisPipeline(BaseEstimator):
                 "phase_harmonics": _jsonable(self.phase_harmonics),
                 "severity_inputs": str(self.severity_inputs),
                 "phase_reference": str(self.phase_reference),
+                "amplitude_reference": str(self.amplitude_reference),
                 "severity_floor": None if self.severity_floor is None else float(self.severity_floor),
                 "reference_gain": float(self.reference_gain),
                 "threshold": float(self.threshold),
@@ -576,6 +652,7 @@ class DiagnosisPipeline(BaseEstimator):
                        # models saved before these options existed: the seed's behaviour
                        severity_inputs=meta.get("severity_inputs", "harmonics"),
                        phase_reference=meta.get("phase_reference", "none"),
+                       amplitude_reference=meta.get("amplitude_reference", "none"),
                        severity_floor=meta.get("severity_floor"),
                        reference_gain=float(meta.get("reference_gain", 1.0)),
                        threshold=float(meta["threshold"]),
@@ -599,6 +676,12 @@ class DiagnosisPipeline(BaseEstimator):
                                   + 1j * np.asarray(arrays["baseline:im"], dtype=float))
                 if pipe.baseline_.shape != (pipe.baseline_points_.shape[0], pipe.n_harmonics_):
                     raise ValueError("baseline arrays do not match the harmonics")
+                if "baseline:amp" in arrays:
+                    pipe.baseline_amplitude_ = np.asarray(arrays["baseline:amp"], dtype=float)
+                    if pipe.baseline_amplitude_.shape != pipe.baseline_.shape:
+                        raise ValueError("baseline arrays do not match the harmonics")
+            if pipe.amplitude_reference == "normal" and not hasattr(pipe, "baseline_amplitude_"):
+                raise ValueError("amplitude_reference='normal' but no baseline:amp array")
         except (KeyError, TypeError, ValueError, OSError) as e:
             raise ModelError(f"{where}: model files are incomplete or corrupt ({type(e).__name__}: "
                              f"{e})") from None

@@ -177,7 +177,8 @@ def write_report(ctx: dict, out) -> dict:
         "training": {k: tr[k] for k in ("n_base_cases", "n_variations", "n_rows", "amplitude_harmonics",
                                         "phase_harmonics", "hidden_size", "training_fit", "timings_s",
                                         "amplitude_selection", "phase_selection")}
-                     | {k: tr[k] for k in ("severity_inputs", "phase_reference", "level_reference") if k in tr},
+                     | {k: tr[k] for k in ("severity_inputs", "phase_reference", "level_reference",
+                                        "amplitude_reference") if k in tr},
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
@@ -199,6 +200,17 @@ def _level_note(tr) -> str:
             "calibration recordings are separate runs, never the diagnosed ones. MLP2 reads "
             "unreferenced amplitudes. For recordings of another engine or measuring chain: "
             "pistonslap diagnose --calibration NORMAL.h5 ...")
+
+
+def _amplitude_note(tr) -> str:
+    if tr.get("amplitude_reference") == "normal":
+        return ("MLP1 input: log10 of each selected harmonic's amplitude (times the level-reference gain) "
+                "over the simulated healthy engine's mean at the nearest trained operating point, so "
+                "'louder than normal here' reads the same at every speed and load; the GA selected on "
+                "the same referenced training rows. Chosen by the simulation-only cross-validation "
+                "(Eq. (6) 0.10 against 0.23 on the paper study), after the rig numbers of the "
+                "unreferenced detector had been seen.")
+    return "MLP1 input: the selected harmonics' amplitudes as they are (the seed)."
 
 
 def _phase_note(tr) -> str:
@@ -279,7 +291,7 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 <ul>{notes}</ul>
 <h2>Targets</h2>{tgt_html}
 <h2>Stage 1: detection (MLP1, amplitude harmonics {tr['amplitude_harmonics']})</h2>
-<p>{_esc(_level_note(tr))}</p>{det_tab}
+<p>{_esc(_level_note(tr))}</p><p>{_esc(_amplitude_note(tr))}</p>{det_tab}
 {fig('confusion_detection.png', 'detection confusion matrix (rows: truth)')}
 {fig('fig23_mlp1_outputs.png', 'Fig. 23 counterpart: MLP1 output case by case')}
 <h2>Stage 2: localization (PNN, phase harmonics {tr['phase_harmonics']})</h2>
