@@ -43,7 +43,7 @@ from .config import ConfigError, PistonslapError, check_choice, check_range
 #: channels kept from every simulation (the rest is not needed downstream)
 KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
-PIPELINE_SCHEMA = 3
+PIPELINE_SCHEMA = 4
 MARKER = "run.json"
 
 
@@ -542,6 +542,10 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         severity_floor=severity_from_clearance_ratio(1.0),
     ).fit(**design.fit_kwargs(), baseline_data=baseline_data)
     timings["fit_s"] = time.perf_counter() - t
+    flat = uninformative_raters(pipe.rater_)
+    for speed, cyl in flat:
+        _say(f"warning: MLP2 for {speed:g} rpm, cylinder {cyl} learned nothing (its weights are 0: its "
+             "input does not separate 3x from 6x there); it rates every recording the mean target")
     st = pipe.stages(design.amplitudes, design.phases_deg, design.speed_rpm, design.load_Nm)
     # set after fitting and the training-fit scores: training rows are on the model's scale
     gain, gain_points = 1.0, []
@@ -566,6 +570,7 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         "amplitude_harmonics": list(amp_h), "phase_harmonics": list(ph_h),
         "severity_inputs": cfg.severity_inputs, "phase_reference": phase_ref,
         "amplitude_reference": amp_ref,
+        "severity_uninformative": [{"speed_rpm": sp, "cylinder": c} for sp, c in flat],
         "level_reference": {"on": cfg.level_reference, "gain": gain, "points": gain_points},
         "hidden_size": {"detector": det_tab.rows(), "detector_best": det_tab.best,
                         "pnn_spread": pnn_tab.rows() if pnn_tab else [],
@@ -580,6 +585,29 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
 
 
 # ---------------------------------------------------------------- diagnosis --
+
+def uninformative_raters(rater, max_span: float = 0.01) -> list[tuple[float, int]]:
+    """(speed_rpm, cylinder) of the severity models whose output cannot move by ``max_span``.
+
+    The bound is the largest change of the output over the models' scaled
+    input range [-1, 1] (log-sigmoid slope <= 1/4 per hidden layer). Such a
+    model (the L2 penalty wins when its input does not separate the trained
+    severities) outputs the mean target whatever it reads.
+    """
+    out = []
+    for key, m in zip(getattr(rater, "groups_", []), getattr(rater, "models_", [])):
+        coefs = [np.abs(np.asarray(w, dtype=float)) for w in m.get("coefs", [])]
+        if not coefs:
+            continue
+        v = np.ones(coefs[0].shape[0])
+        for w in coefs[:-1]:
+            v = 0.25 * (w.T @ v)
+        span = 2.0 * float(np.sum(coefs[-1].T @ v))
+        if span < max_span:
+            speed, cyl = key if isinstance(key, tuple) else (key, 0)
+            out.append((float(speed), int(cyl)))
+    return out
+
 
 def diagnose_rows(pipe, rows) -> list[dict]:
     """Diagnose test recordings from their features (no ``/truth`` involved).

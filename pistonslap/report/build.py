@@ -178,7 +178,7 @@ def write_report(ctx: dict, out) -> dict:
                                         "phase_harmonics", "hidden_size", "training_fit", "timings_s",
                                         "amplitude_selection", "phase_selection")}
                      | {k: tr[k] for k in ("severity_inputs", "phase_reference", "level_reference",
-                                        "amplitude_reference") if k in tr},
+                                        "amplitude_reference", "severity_uninformative") if k in tr},
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
@@ -225,6 +225,12 @@ def _phase_note(tr) -> str:
 def _severity_note(tr) -> str:
     floor = (" Outputs below 1/6 (normal clearance, ratio 1) are reported as 1/6: a detected slap "
              "cannot mean less clearance than normal.")
+    flat = tr.get("severity_uninformative") or []
+    if flat:
+        floor += (" NOT DETERMINED: the models for " + ", ".join(f"{f['speed_rpm']:g} rpm / cylinder "
+                  f"{f['cylinder']}" for f in flat) + " learned nothing (weights 0: their input does "
+                  "not separate 3x from 6x in the simulations there); they rate every recording the "
+                  "mean target, so their ratings carry no information.")
     if tr.get("severity_inputs") == "envelope_rms":
         return ("MLP2 input: the envelope's harmonic RMS sqrt(sum A_k^2 / 2) over all harmonics, "
                 "divided by load (one input per model)." + floor)
