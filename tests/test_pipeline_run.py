@@ -11,15 +11,14 @@ code. The same checks on real Exudyn simulations are in
 """
 import json
 import re
-import shutil
 
-import h5py
 import numpy as np
 import pytest
 
 from pistonslap.cases.runner import RunSummary
 from pistonslap.cases.store import CaseStore
 from pistonslap.classifiers.synthetic import firing_slot
+from pipeline_checks import check_diagnosis_never_reads_truth
 from pistonslap.cli import main
 from pistonslap.pipeline import (RunConfig, RunError, choose_phase_harmonics, run_pipeline,
                                  severity_size_choice)
@@ -147,26 +146,7 @@ def test_resume_does_no_new_work(job):
 
 def test_diagnosis_never_reads_truth(job, tmp_path, capsys):
     work, res, _ = job
-    files = sorted((work / "rig_cases" / "cases").glob("*.h5"))
-    blind = []
-    for f in files:
-        g = tmp_path / f.name
-        shutil.copy(f, g)
-        with h5py.File(g, "a") as h:
-            del h["truth"]
-        blind.append(str(g))
-    assert main(["diagnose", "--model", str(work / "model"), *map(str, files)]) == 0
-    a = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert main(["diagnose", "--model", str(work / "model"), *blind]) == 0
-    b = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert len(a) == len(b) == len(files) == 7
-    for x, y in zip(a, b):
-        x.pop("recording"), y.pop("recording")
-        assert x == y
-    by_id = {c["case_id"]: c for c in res["cases"]}
-    for f, x in zip(files, a):   # the job's diagnosis = the CLI's on the saved model
-        assert x["p_slap"] == pytest.approx(by_id[f.stem]["p_slap"], rel=1e-9, abs=1e-12)
-        assert x["slap"] == by_id[f.stem]["slap"]
+    check_diagnosis_never_reads_truth(work, res, tmp_path, capsys, n_files=7)
 
 
 def test_fresh_refuses_a_foreign_folder(tmp_path):

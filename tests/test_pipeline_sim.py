@@ -12,13 +12,12 @@ normal clearance; a coarse block (modes to 6 kHz).
 """
 import json
 import re
-import shutil
 from pathlib import Path
 
-import h5py
 import pytest
 import yaml
 
+from pipeline_checks import check_diagnosis_never_reads_truth
 from pistonslap.cli import main
 from pistonslap.pipeline import RunConfig, run_pipeline
 
@@ -99,28 +98,7 @@ def test_resume_does_no_new_simulation(job):
 
 def test_diagnosis_never_reads_truth(job, tmp_path, capsys):
     cfg, work, res = job
-    files = sorted((work / "rig_cases" / "cases").glob("*.h5"))
-    blind = []
-    for f in files:
-        g = tmp_path / f.name
-        shutil.copy(f, g)
-        with h5py.File(g, "a") as h:
-            del h["truth"]
-        blind.append(str(g))
-    assert main(["diagnose", "--model", str(work / "model"), *map(str, files)]) == 0
-    a = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert main(["diagnose", "--model", str(work / "model"), *blind]) == 0
-    b = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    assert len(a) == len(b) == len(files) == 4
-    for x, y in zip(a, b):
-        x.pop("recording"), y.pop("recording")
-        assert x == y
-    # and the job's own diagnosis agrees with the CLI on the saved model
-    by_id = {c["case_id"]: c for c in res["cases"]}
-    for f, x in zip(files, a):
-        assert x["p_slap"] == pytest.approx(by_id[f.stem]["p_slap"], rel=1e-9, abs=1e-12)
-
-
+    check_diagnosis_never_reads_truth(work, res, tmp_path, capsys, n_files=4)
 
 
 def test_full_default_run(tmp_path, capsys):
