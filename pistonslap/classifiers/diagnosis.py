@@ -107,11 +107,16 @@ def normal_baseline(amplitudes, phases_deg, speed_rpm, load_Nm):
     """
     A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
     C = A * np.exp(1j * np.deg2rad(np.atleast_2d(np.asarray(phases_deg, dtype=float))))
+    return _mean_per_point(C, speed_rpm, load_Nm)
+
+
+def _mean_per_point(rows, speed_rpm, load_Nm):
+    """(points (m, 2), row means (m, ...)) per operating point, speed to 1 rpm, load to 0.1 N m."""
     pts = np.column_stack([np.round(np.asarray(speed_rpm, dtype=float)),
                            np.round(np.asarray(load_Nm, dtype=float), 1)])
     upts, inv = np.unique(pts, axis=0, return_inverse=True)
     inv = inv.ravel()
-    return upts.astype(float), np.array([C[inv == i].mean(axis=0) for i in range(len(upts))])
+    return upts.astype(float), np.array([rows[inv == i].mean(axis=0) for i in range(len(upts))])
 
 
 def normal_amplitudes(amplitudes, speed_rpm, load_Nm):
@@ -122,12 +127,7 @@ def normal_amplitudes(amplitudes, speed_rpm, load_Nm):
     points : ndarray, shape (m, 2)
     mean_amplitude : ndarray, shape (m, n_harmonics)
     """
-    A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
-    pts = np.column_stack([np.round(np.asarray(speed_rpm, dtype=float)),
-                           np.round(np.asarray(load_Nm, dtype=float), 1)])
-    upts, inv = np.unique(pts, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    return upts.astype(float), np.array([A[inv == i].mean(axis=0) for i in range(len(upts))])
+    return _mean_per_point(np.atleast_2d(np.asarray(amplitudes, dtype=float)), speed_rpm, load_Nm)
 
 
 def excess_log_amplitudes(amplitudes, speed_rpm, load_Nm, points, mean_amplitude, gain=1.0):
