@@ -20,12 +20,12 @@ Writers are atomic (temporary file in the target directory, then ``os.replace``)
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..config import ConfigError, PistonslapError
 
 FORMAT_VERSION = 1
@@ -122,26 +122,18 @@ def write_frf_set_hdf5(path, frf: FRFSet) -> Path:
     import h5py
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.h5")
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as h:
-            g = h.create_group("frf")
-            g.attrs["quantity"] = "accelerance"
-            g.attrs["unit"] = "m/s^2/N"
-            g.attrs["format_version"] = FORMAT_VERSION
-            g.attrs["description"] = frf.description
-            g["freq_hz"] = frf.freq_hz
-            g["H"] = frf.H
-            for name in ("response", "reference"):
-                g[f"{name}_points"] = getattr(frf, f"{name}_points")
-                g[f"{name}_dirs"] = getattr(frf, f"{name}_dirs")
-                g[f"{name}_names"] = np.array(getattr(frf, f"{name}_names"), dtype="S")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with atomic_path(path, suffix=".tmp.h5") as tmp, h5py.File(tmp, "w") as h:
+        g = h.create_group("frf")
+        g.attrs["quantity"] = "accelerance"
+        g.attrs["unit"] = "m/s^2/N"
+        g.attrs["format_version"] = FORMAT_VERSION
+        g.attrs["description"] = frf.description
+        g["freq_hz"] = frf.freq_hz
+        g["H"] = frf.H
+        for name in ("response", "reference"):
+            g[f"{name}_points"] = getattr(frf, f"{name}_points")
+            g[f"{name}_dirs"] = getattr(frf, f"{name}_dirs")
+            g[f"{name}_names"] = np.array(getattr(frf, f"{name}_names"), dtype="S")
     return path
 
 
@@ -231,15 +223,9 @@ def write_frf_set_uff(path, frf: FRFSet) -> Path:
                 id2=(frf.description or "pistonslap FRF")[:80], rsp_ent_name=frf.response_names[o][:10],
                 ref_ent_name=frf.reference_names[i][:10], abscissa_spacing=0,
                 abscissa_spec_data_type=18, ordinate_spec_data_type=12, orddenom_spec_data_type=13))
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.uff")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".tmp.uff") as tmp:
         os.remove(tmp)  # pyuff appends to an existing file: start from none
-        pyuff.UFF(tmp).write_sets(sets, mode="add")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        pyuff.UFF(str(tmp)).write_sets(sets, mode="add")
     return path
 
 
