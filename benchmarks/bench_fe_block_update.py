@@ -1,4 +1,4 @@
-"""Benchmark of block model updating (run: ``python benchmarks/bench_fe_block_update.py [--quick] [--own-mesh] [--proof-only]``).
+"""Benchmark of block model updating (run: ``python benchmarks/bench_fe_block_update.py [--quick] [--own-mesh] [--proof-only] [--maxh M] [--grading G]``).
 
 1. Cost of one trial geometry: morphed re-assembly of the fixed mesh vs
    re-meshing + Exudyn FEM import at the same thicknesses (medians, ratio).
@@ -10,6 +10,8 @@
    the updating model's mesh (morphed to the hidden thicknesses);
    ``--own-mesh`` meshes it at its own thicknesses instead, which shows the
    mesh's re-mesh scatter as model error. ``--quick``: 2-cylinder block.
+   ``--maxh M`` / ``--grading G``: mesh size (m) and grading of both meshes
+   (default 0.05 / 0.8; the converged-within-~4 % block uses 0.025 / 0.4).
 """
 from __future__ import annotations
 
@@ -62,15 +64,16 @@ def bench_trial_geometry(n_cyl=2):
     print(f"  30 modes (eigsh)      {t_e:6.2f} s   (eigen-solve dominates an evaluation)")
 
 
-def bench_proof(n_cyl, truth_mesh="shared"):
+def bench_proof(n_cyl, truth_mesh="shared", maxh=0.05, grading=0.8):
     from pistonslap.fe_block.update_proof import run_proof
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         d = run_proof(tmp, n_cylinders=n_cyl, n_modes_truth=70 if n_cyl == 4 else 45,
-                      truth_mesh=truth_mesh, log=lambda s: print("  " + s))
+                      truth_mesh=truth_mesh, maxh=maxh, grading=grading, log=lambda s: print("  " + s))
         wall = time.perf_counter() - t0
-    print(f"[proof, {n_cyl}-cyl block, truth mesh {truth_mesh}, {d['layout']} wireframe "
+    print(f"[proof, {n_cyl}-cyl block, maxh {maxh:g} m, grading {grading:g}, truth mesh {truth_mesh}, "
+          f"{d['layout']} wireframe "
           f"{d['frf']['n_out']}x{d['frf']['n_in']}] wall {wall:.0f} s (simulate {d['simulate_s']:.0f} s, "
           f"identify {d['identify_s']:.1f} s, fit {d['seconds']:.0f} s, {len(d['history']) - 1} iterations)")
     for n, h, s, f, e in zip(d["parameters"], d["hidden"].values(), d["p_start"], d["p_final"],
@@ -98,9 +101,19 @@ def bench_proof(n_cyl, truth_mesh="shared"):
         print(f"  criterion {k:32s} {'PASS' if v else 'FAIL'}")
 
 
+def _opt(name, default):
+    if name in sys.argv:
+        try:
+            return float(sys.argv[sys.argv.index(name) + 1])
+        except (IndexError, ValueError):
+            sys.exit(f"{name}: needs a number after it")
+    return default
+
+
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
     print("machine: 2 shared cores, loaded by other sessions; times are noisy")
     if "--proof-only" not in sys.argv:
         bench_trial_geometry()
-    bench_proof(2 if quick else 4, "own" if "--own-mesh" in sys.argv else "shared")
+    bench_proof(2 if quick else 4, "own" if "--own-mesh" in sys.argv else "shared",
+                maxh=_opt("--maxh", 0.05), grading=_opt("--grading", 0.8))

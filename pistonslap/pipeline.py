@@ -63,6 +63,10 @@ class RunConfig:
     """
     study: str = "paper"
     rig: str = "default"
+    #: engine YAML path (or bundled name) the training study simulates instead of its own,
+    #: e.g. the ``updated_engine.yaml`` of ``pistonslap explain``; None = the study's engine.
+    #: The rig keeps its own engine.
+    engine: str | None = None
     #: block YAML name/path for training and rig (the rig applies its own
     #: ``block_overrides``); default the bundled sweep block ``3sfe_sweep``
     #: (coarse mesh, modes to 8 kHz, 119 coordinates: ~6 CPU s per engine cycle
@@ -105,6 +109,10 @@ class RunConfig:
     #: engine ("normal") or of the harmonics as they are ("none", the seed)
     phase_reference: str = "normal"
     spreads: tuple = (0.05, 0.1, 0.2, 0.4)
+    #: "explain": before the training study, run ``pistonslap explain`` on the calibration
+    #: recordings and simulate the training study with the engine it returns
+    #: (:mod:`pistonslap.model_update`); "none": the study's (or ``engine``'s) engine as given
+    model_update: str = "none"
     seed: int = 0
     label: str = "full"
 
@@ -118,6 +126,7 @@ class RunConfig:
         check_choice("severity_inputs", self.severity_inputs, ("envelope_rms", "harmonics"))
         check_choice("phase_reference", self.phase_reference, ("normal", "none"))
         check_choice("amplitude_reference", self.amplitude_reference, ("normal", "none"))
+        check_choice("model_update", self.model_update, ("none", "explain"))
         if not isinstance(self.level_reference, bool):
             raise ConfigError("level_reference", self.level_reference, "true or false")
 
@@ -231,7 +240,21 @@ def training_cases(cfg: RunConfig, block_path: str):
         raise ConfigError("fault_states", cfg.fault_states, "names of the study's fault states")
     st = dataclasses.replace(st, operating_points=grid, fault_states=states, block=block_path,
                              simulation=_simulation(st.simulation, cfg))
+    if cfg.engine is not None:
+        st = dataclasses.replace(st, engine=resolve_engine(cfg.engine))
     return st, expand_study(st)
+
+
+def resolve_engine(ref: str) -> str:
+    """An engine YAML path for ``ref`` (a path or a bundled engine name), checked to load."""
+    from .engine_model import load_engine
+    p = Path(ref)
+    ref = str(p.resolve()) if p.suffix else ref
+    try:
+        load_engine(ref)
+    except (OSError, ValueError) as e:
+        raise ConfigError("engine", ref, f"an engine YAML file or a bundled engine name ({e})") from None
+    return ref
 
 
 def _rig(cfg: RunConfig, block_path: str):
@@ -587,26 +610,9 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
 # ---------------------------------------------------------------- diagnosis --
 
 def uninformative_raters(rater, max_span: float = 0.01) -> list[tuple[float, int]]:
-    """(speed_rpm, cylinder) of the severity models whose output cannot move by ``max_span``.
-
-    The bound is the largest change of the output over the models' scaled
-    input range [-1, 1] (log-sigmoid slope <= 1/4 per hidden layer). Such a
-    model (the L2 penalty wins when its input does not separate the trained
-    severities) outputs the mean target whatever it reads.
-    """
-    out = []
-    for key, m in zip(getattr(rater, "groups_", []), getattr(rater, "models_", [])):
-        coefs = [np.abs(np.asarray(w, dtype=float)) for w in m.get("coefs", [])]
-        if not coefs:
-            continue
-        v = np.ones(coefs[0].shape[0])
-        for w in coefs[:-1]:
-            v = 0.25 * (w.T @ v)
-        span = 2.0 * float(np.sum(coefs[-1].T @ v))
-        if span < max_span:
-            speed, cyl = key if isinstance(key, tuple) else (key, 0)
-            out.append((float(speed), int(cyl)))
-    return out
+    """(speed_rpm, cylinder) of the severity models whose output cannot move by ``max_span``
+    (see :meth:`pistonslap.classifiers.SeverityMLP.output_span`)."""
+    return [(float(k[0]), int(k[1])) for k, v in rater.output_span().items() if v < max_span]
 
 
 def diagnose_rows(pipe, rows) -> list[dict]:
@@ -670,10 +676,30 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
         _say(f"[{i}/{n_stages}] {msg}")
 
     block = resolve_block(cfg.block, work)
-    study, tcases = training_cases(cfg, block)
     rcases = rig_cases(cfg, block)
     ccases = calibration_cases(cfg, block)
     kw = dict(workers=workers, scheduler=scheduler, backend=backend, progress=progress)
+    settings = signal_settings(cfg)
+    fdir = work / "features"
+    update = None
+    if cfg.model_update == "explain":
+        # the calibration set first: the engine the training study simulates comes from it
+        stage(0, f"model update: {len(ccases)} calibration recordings (normal clearance, own seeds), "
+                 "then explain on them")
+        t = time.perf_counter()
+        cstore, csum = simulator(ccases, work / "calibration_cases", "rig calibration", **kw)
+        crows = store_features(cstore, ccases, settings, fdir, "calibration")
+        from .cases.study import load_study
+        from .model_update import update_engine
+        update = update_engine(cfg.engine or load_study(cfg.study).resolve(load_study(cfg.study).engine),
+                               crows, block, work, workers=workers, say=_say)
+        timings["model_update_s"] = time.perf_counter() - t
+        found = ", ".join(f["physics"] for f in update["found"]) or "nothing"
+        _say(f"model update: found {found}; training on "
+             f"{update['engine'] or 'the engine as given (nothing model-side found)'}")
+        if update["engine"]:
+            cfg = dataclasses.replace(cfg, engine=update["engine"])
+    study, tcases = training_cases(cfg, block)
 
     stage(1, f"training study '{study.name}' ({cfg.label} design): {len(tcases)} simulated cases, "
              f"{cfg.cycles} cycles each, block {Path(block).name}")
@@ -690,8 +716,6 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
 
     stage(3, "envelope features (band-pass, squared envelope, two-cycle harmonics)")
     t = time.perf_counter()
-    settings = signal_settings(cfg)
-    fdir = work / "features"
     trows = store_features(tstore, tcases, settings, fdir, "training")
     crows = store_features(cstore, ccases, settings, fdir, "calibration")
     rrows = store_features(rstore, rcases, settings, fdir, "rig")
@@ -729,6 +753,7 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     t = time.perf_counter()
     from .report import write_report
     rkey = _key({"schema": PIPELINE_SCHEMA, "train": tkey, "rig": [r["case_id"] for r in rrows],
+                 "update": update and update["report"],
                  "diagnosis": [[d["p_slap"], d["stage_cylinder"], d["stage_severity"]] for d in diag]})
     results = _reusable_report(work / "report", rkey)
     if results is not None:
@@ -742,7 +767,7 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
         return results
     ctx = {"config": dataclasses.asdict(cfg), "work": str(work), "block": block, "study": study.name,
            "train_rows": trows, "rig_rows": rrows, "calib_rows": crows, "diagnosis": diag,
-           "training": info, "pipeline": pipe,
+           "training": info, "pipeline": pipe, "model_update": update,
            "simulation": {"training": dataclasses.asdict(tsum), "rig": dataclasses.asdict(rsum),
                           "calibration": dataclasses.asdict(csum), "new_cases": n_new},
            "timings_s": timings}
@@ -786,6 +811,10 @@ def _run(args) -> int:
         over["cycles"] = args.cycles
     if args.block is not None:
         over["block"] = args.block
+    if args.engine is not None:
+        over["engine"] = args.engine
+    if args.update_model:
+        over["model_update"] = "explain"
     cfg = RunConfig.quick(**over) if args.quick else RunConfig(**over)
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", args.workers, ">= 1")
@@ -812,5 +841,10 @@ def register(subparsers) -> None:
     p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
     p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 4, at least 4)")
     p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_sweep)")
+    p.add_argument("--engine", help="engine YAML the training study simulates (e.g. the "
+                                    "updated_engine.yaml of `pistonslap explain`; default: the study's)")
+    p.add_argument("--update-model", action="store_true",
+                   help="first run `explain` on the calibration recordings and train on the engine it "
+                        "returns (adds ~10-15 min and re-simulates the training study)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)

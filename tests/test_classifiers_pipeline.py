@@ -222,3 +222,23 @@ def test_feature_set_checks_rows():
         FeatureSet(np.ones((3, 40)), np.zeros((3, 40)), [1500, 1500], 80, 1, 0, 0)
     with pytest.raises(ValueError, match="cylinder 1..4"):
         FeatureSet(np.ones((1, 40)), np.zeros((1, 40)), 1500, 80, 3.0, 0, 0)
+
+
+def test_a_rater_that_learned_nothing_gives_no_severity(train, test_set):
+    # at 3000 rpm the 6x rows are copies of the 3x rows: MLP2 there cannot separate them
+    amp, y = train.amplitudes.copy(), train.y_severity
+    at = (train.speed_rpm == 3000.0) & (train.y_slap == 1)
+    for c in np.unique(train.cylinder[at]):
+        lo = np.flatnonzero(at & (train.cylinder == c) & (y == 0.5))
+        hi = np.flatnonzero(at & (train.cylinder == c) & (y == 1.0))
+        amp[hi] = amp[lo[np.arange(hi.size) % lo.size]]
+    kw = {**train.fit_kwargs(), "amplitudes": amp}
+    p = DiagnosisPipeline(signal_settings={"band_hz": [400.0, 3200.0], "n_harmonics": 40},
+                          severity_inputs="envelope_rms",
+                          rater=SeverityMLP(hidden_layer_sizes=2, alpha=1.0, by_cylinder=True)).fit(**kw)
+    out = p.diagnose(test_set.amplitudes, test_set.phases_deg, test_set.speed_rpm, test_set.load_Nm)
+    for o, s in zip(out, test_set.speed_rpm):
+        if o["slap"]:
+            assert (o["severity"] is None) == (s == 3000.0)
+            assert (o["clearance_ratio"] is None) == (s == 3000.0)
+    assert any(o["slap"] and o["severity"] is not None for o in out)

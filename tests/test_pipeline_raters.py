@@ -1,24 +1,36 @@
-"""The main job flags severity models that learned nothing."""
-from types import SimpleNamespace
-
+"""Severity models that learned nothing are flagged, and give no rating."""
 import numpy as np
 
 from pistonslap.classifiers import SeverityMLP
 from pistonslap.pipeline import uninformative_raters
 
 
-def test_flat_models_are_flagged_and_live_ones_not():
-    rater = SimpleNamespace(groups_=[(1500.0, 1), (3000.0, 1), (3000.0, 2)],
-                            models_=[{"coefs": [[[1.1]], [[1.2]]]},
-                                     {"coefs": [[[-5e-6]], [[-9e-6]]]},
-                                     {"coefs": [[[1e-3, 2.0]], [[1e-3], [0.0]]]}])
-    assert uninformative_raters(rater) == [(3000.0, 1), (3000.0, 2)]
+def _rater(separable_at_3000: bool):
+    rng = np.random.default_rng(0)
+    X, y, sp = [], [], []
+    for speed in (1500.0, 3000.0):
+        lo = rng.uniform(1, 2, 20)
+        hi = rng.uniform(3, 4, 20) if (speed == 1500.0 or separable_at_3000) else rng.permutation(lo)
+        X += [lo, hi]
+        y += [np.full(20, 0.5), np.full(20, 1.0)]
+        sp += [np.full(40, speed)]
+    X, y, sp = np.concatenate(X)[:, None], np.concatenate(y), np.concatenate(sp)
+    return SeverityMLP(hidden_layer_sizes=2, alpha=1.0, by_cylinder=True).fit(
+        X, y, speed_rpm=sp, load_Nm=np.full(y.size, 80.0), cylinder=np.ones(y.size, int)), X, sp
+
+
+def test_a_model_whose_input_cannot_separate_is_flagged():
+    m, X, sp = _rater(separable_at_3000=False)
+    span = m.output_span()
+    assert span[(1500.0, 1)] > 0.1 and span[(3000.0, 1)] < 0.01
+    assert uninformative_raters(m) == [(3000.0, 1)]
+    assert m.informative([1400.0, 2900.0], [1, 1]).tolist() == [True, False]
+    # the flat model outputs the mean target whatever it reads
+    out = m.predict(X[sp == 3000.0], speed_rpm=3000.0, load_Nm=80.0, cylinder=1)
+    assert np.ptp(out) < 0.01 and abs(out.mean() - 0.75) < 0.05
 
 
 def test_a_trained_severity_mlp_is_informative():
-    rng = np.random.default_rng(0)
-    x = np.r_[rng.uniform(1, 2, 20), rng.uniform(3, 4, 20)][:, None]
-    y = np.r_[np.full(20, 0.5), np.full(20, 1.0)]
-    m = SeverityMLP(hidden_layer_sizes=1, by_cylinder=True).fit(
-        x, y, speed_rpm=np.full(40, 2000.0), load_Nm=np.full(40, 80.0), cylinder=np.ones(40, int))
+    m, _, _ = _rater(separable_at_3000=True)
     assert uninformative_raters(m) == []
+    assert m.informative([1500.0, 3000.0], [1, 1]).all()

@@ -218,3 +218,26 @@ def test_severity_size_choice_prefers_the_smallest_net_without_held_out_cases():
     size, note = severity_size_choice(5, (2, 1, 5), cases_held_out=False)
     assert size == 1 and "smallest candidate (1)" in note and "CV best (5)" in note
     assert severity_size_choice(5, (5,), cases_held_out=False) == (5, "")
+
+
+def test_engine_option_changes_the_training_cases_not_the_rig(tmp_path):
+    from pistonslap.engine_model import load_engine
+    from pistonslap.pipeline import calibration_cases, resolve_block, rig_cases, training_cases
+    eng = load_engine("toyota_3sfe").with_overrides({"piston.pin_offset": 0.0008})
+    path = eng.save(tmp_path / "updated.yaml")
+    block = resolve_block("3sfe_sweep", tmp_path)
+    base, moved = tiny(), RunConfig(**{**tiny().__dict__, "engine": str(path)})
+    _, t0 = training_cases(base, block)
+    _, t1 = training_cases(moved, block)
+    assert [c.content["engine"]["piston"]["pin_offset"] for c in t1] == [0.0008] * len(t1)
+    assert not {c.case_id for c in t0} & {c.case_id for c in t1}
+    assert [c.case_id for c in rig_cases(base, block)] == [c.case_id for c in rig_cases(moved, block)]
+    assert ([c.case_id for c in calibration_cases(base, block)]
+            == [c.case_id for c in calibration_cases(moved, block)])
+
+
+def test_run_cli_rejects_a_missing_engine(tmp_path, capsys):
+    assert main(["run", "--work", str(tmp_path / "w"), "--engine", str(tmp_path / "none.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert "engine" in err and "none.yaml" in err
+    assert not (tmp_path / "w" / "train_cases").exists()

@@ -543,6 +543,10 @@ class DiagnosisPipeline(BaseEstimator):
         list of dict
             ``{"slap": bool, "p_slap": float, "cylinder": int | None,
             "severity": float | None, "clearance_ratio": float | None}``.
+            Severity and clearance ratio are None where no slap is found, and
+            also where the severity model for that speed and cylinder learned
+            nothing (:meth:`SeverityMLP.informative`): its constant output is
+            not a rating.
         """
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
@@ -554,11 +558,13 @@ class DiagnosisPipeline(BaseEstimator):
         if slap.any():
             cyl[slap] = self.locate(P[slap], A[slap], speed[slap], load[slap])
             sev[slap] = self.rate(A[slap], speed[slap], load[slap], cyl[slap])
+            rated = self.rater_.informative(speed[slap], cyl[slap])
+            sev[np.flatnonzero(slap)[~rated]] = np.nan
         ratio = clearance_ratio_from_severity(sev)
         return [{"slap": bool(slap[i]), "p_slap": float(p[i]),
                  "cylinder": int(cyl[i]) if slap[i] else None,
-                 "severity": float(sev[i]) if slap[i] else None,
-                 "clearance_ratio": float(ratio[i]) if slap[i] else None}
+                 "severity": float(sev[i]) if np.isfinite(sev[i]) else None,
+                 "clearance_ratio": float(ratio[i]) if np.isfinite(ratio[i]) else None}
                 for i in range(p.size)]
 
     # --------------------------------------------------------- save / load

@@ -21,6 +21,8 @@ from ._layers import hidden_tuple, one_blas_thread, minmax_apply, minmax_fit, ml
 
 #: Clearance ratio (clearance / normal clearance) per unit of severity.
 SEVERITY_TO_CLEARANCE = 6.0
+#: A severity model whose output cannot move by this much (seed scale) learned nothing.
+INFORMATIVE_SPAN = 0.01
 
 
 def clearance_ratio_from_severity(severity):
@@ -247,6 +249,46 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
                                  f"{sorted({g[1] for g in self.groups_})}")
             out[cyl == c] = self._nearest(speeds, s[cyl == c])
         return out
+
+    def output_span(self):
+        """Bound on how far each model's output can move over its scaled inputs, per group.
+
+        The largest change of the output over the input range [-1, 1] (a
+        log-sigmoid's slope is at most 1/4 per hidden layer). A model whose
+        span is ~0 learned nothing: the L2 penalty won because its input does
+        not separate the trained severities, and it outputs the mean target
+        whatever it reads.
+
+        Returns
+        -------
+        dict mapping (speed_rpm, cylinder) to float
+            Seed-scale units.
+        """
+        check_is_fitted(self, "models_")
+        out = {}
+        for key, m in zip(self.groups_, self.models_):
+            coefs = [np.abs(np.asarray(w, dtype=float)) for w in m["coefs"]]
+            v = np.ones(coefs[0].shape[0])
+            for w in coefs[:-1]:
+                v = 0.25 * (w.T @ v)
+            out[key] = 2.0 * float(np.sum(coefs[-1].T @ v))
+        return out
+
+    def informative(self, speed_rpm, cylinder=None, min_span: float = INFORMATIVE_SPAN):
+        """Whether the model that rates each row can tell severities apart, shape (n,) bool.
+
+        False where that model's :meth:`output_span` is below ``min_span``
+        (seed scale; default 0.01, i.e. 0.06 of a clearance ratio).
+        """
+        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float)).ravel()
+        if self.by_cylinder and cylinder is not None:
+            cyl = _per_row("cylinder", cylinder, s.size).astype(int)
+            model_speed = self.model_speed_rpm(s, cyl)
+        else:
+            cyl, model_speed = np.zeros(s.size, dtype=int), self.model_speed_rpm(s)
+        span = self.output_span()
+        return np.array([span.get((ms, c), np.inf) >= min_span
+                         for ms, c in zip(model_speed.tolist(), cyl.tolist())], dtype=bool)
 
     def predict(self, X, *, speed_rpm, load_Nm, cylinder=None):
         """Severity on the seed's scale.

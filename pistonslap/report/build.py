@@ -182,11 +182,32 @@ def write_report(ctx: dict, out) -> dict:
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
-        "timings_s": ctx["timings_s"], "figures": made, "notes": NOTES,
+        "timings_s": ctx["timings_s"], "figures": made, "notes": NOTES + _update_notes(ctx.get("model_update")),
+        "model_update": ctx.get("model_update"),
     }
     from ..pipeline import _atomic_bytes
     _atomic_bytes(out / "index.html", _html(results).encode())
     return results
+
+
+def _update_notes(update) -> list[str]:
+    """What the model update (``RunConfig.model_update``) found and what the training simulated."""
+    if not update:
+        return []
+    parts = []
+    for f in update["found"]:
+        vals = ", ".join(f"{k} = {v['value']:.4g} {v['unit']} (CI95 {v['ci95'][0]:.4g}..{v['ci95'][1]:.4g})"
+                         for k, v in f["parameters"].items())
+        parts.append(f"{f['physics']} ({vals})")
+    r = update.get("residual") or {}
+    text = (f"Model update: pistonslap explain on the calibration recordings found "
+            f"{'; '.join(parts) or 'nothing missing'} (residual {r.get('before', float('nan')):.3g} -> "
+            f"{r.get('after', float('nan')):.3g}, 1 = noise floor; report {update['report']}). The training "
+            f"study simulated {update['engine'] or 'the engine as given'}.")
+    if update["filters_not_applied"]:
+        text += (" Found but not applied to the training simulations (post-simulation filters): "
+                 + ", ".join(update["filters_not_applied"]) + ".")
+    return [text]
 
 
 def _level_note(tr) -> str:
