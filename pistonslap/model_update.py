@@ -10,9 +10,10 @@ offset, clearance, film, timing, ...) carry over; post-simulation filters
 training simulations. The calibration recordings are separate rig runs, never
 test recordings, so nothing of the test set reaches training.
 
-The result is cached in ``WORK/model_update/<key>/`` (explain's report,
-``updated_engine.yaml`` and its simulation cache), keyed by the recordings,
-the engine, the block and the settings, so a rerun costs nothing.
+The result is cached in ``WORK/model_update/<key>/`` (explain's report and
+``updated_engine.yaml``), keyed by the recordings, the engine, the block and
+the settings, and explain's simulations in ``WORK/model_update/sim_cache/``,
+so a rerun costs nothing.
 """
 from __future__ import annotations
 
@@ -23,6 +24,11 @@ from pathlib import Path
 #: cycles kept per explain model run; the rest is explain's defaults
 EXPLAIN_CYCLES = 1
 EXPLAIN_MAX_TERMS = 2
+#: share of the located excess a term must remove to enter. ``explain`` asks 60 % before it
+#: *names* a cause; an update wants the model nearest the recordings, and with several
+#: differences at once no single term reaches 60 % (on the rig's calibration set pin offset
+#: removed 38 %), so here a term enters on the likelihood-ratio test and its CI alone.
+EXPLAIN_MIN_EXPLAINED = 0.0
 
 
 def _key(obj) -> str:
@@ -73,7 +79,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     from .config import to_mapping
     key = _key({"v": 1, "engine": to_mapping(engine), "block": Path(block_path).name,
                 "recordings": [r["case_id"] for r in rows], "cycles": EXPLAIN_CYCLES,
-                "max_terms": EXPLAIN_MAX_TERMS})
+                "max_terms": EXPLAIN_MAX_TERMS, "min_explained": EXPLAIN_MIN_EXPLAINED})
     out = Path(work) / "model_update" / key
     rep_path = out / "report.json"
     if rep_path.is_file():
@@ -85,8 +91,11 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
             pass  # torn report: run again (its simulations are cached)
     recs = [Recording.read(r["file"]) for r in rows]  # never reads /truth
     st = ExplainSettings(sim=SimSettings(cycles=EXPLAIN_CYCLES, fs=recs[0]["accel"].fs, block=block_path),
-                         selector=SelectorSettings(max_terms=EXPLAIN_MAX_TERMS), n_fit=len(recs),
-                         workers=max(1, int(workers or 2)), cache_dir=str(out / "sim_cache"))
+                         selector=SelectorSettings(max_terms=EXPLAIN_MAX_TERMS,
+                                                   min_explained=EXPLAIN_MIN_EXPLAINED),
+                         n_fit=len(recs), workers=max(1, int(workers or 2)),
+                         # content-keyed: shared by every update in this work folder
+                         cache_dir=str(Path(work) / "model_update" / "sim_cache"))
     say(f"model update: explain on {len(recs)} calibration recording(s) "
         f"({', '.join(f'{r.speed_rpm:g} rpm/{r.load_Nm:g} N m' for r in recs)}), fitted on all")
     rep = explain(engine, recs, out, st, progress=lambda m: say("  explain " + m.strip()),

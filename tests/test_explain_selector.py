@@ -105,3 +105,17 @@ def test_absent_effect_is_not_added():
     sel = Selector(prob, [0], SelectorSettings(max_terms=1, shortlist=1))
     res = sel.select()
     assert res.model == {}
+
+
+def test_a_warm_refit_has_a_profile_ci():
+    # backward pruning refits the remaining term from its current value: with that one
+    # start alone the profile is flat and the CI95 spans the whole range
+    prob = _AnalyticProblem(x_true=4.0, amp=0.2, noise=0.01)
+    sel = Selector(prob, [0], SelectorSettings(refine_1d=4))
+    starts = sel.refit_starts({"knob": {"k": 4.2}})
+    assert len(starts) == 4 and {"knob": {"k": 0.0}} in starts
+    f = sel.fit(["knob"], starts)
+    lo, hi = f.ci95["knob"]["k"]
+    half = 1.96 / (prob.amp * np.linalg.norm(prob.shape))
+    assert lo < 4.0 < hi and (hi - lo) / 2 == pytest.approx(half, rel=0.25)
+    assert f.model["knob"]["k"] == pytest.approx(4.0, abs=0.1)

@@ -241,3 +241,35 @@ def test_run_cli_rejects_a_missing_engine(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "engine" in err and "none.yaml" in err
     assert not (tmp_path / "w" / "train_cases").exists()
+
+
+def test_model_update_trains_on_the_engine_it_returns(tmp_path, monkeypatch):
+    # the explain step itself runs Exudyn (tests/test_explain_*.py); here: its wiring into the job
+    import dataclasses
+
+    import pistonslap.model_update as mu
+    from pistonslap.engine_model import load_engine
+    path = load_engine("toyota_3sfe").with_overrides({"piston.pin_offset": 0.0009}).save(tmp_path / "u.yaml")
+    seen = {}
+
+    def fake_update(engine_ref, calib_rows, block_path, work, **kw):
+        seen["calib"] = [r["case_id"] for r in calib_rows]
+        return {"engine": str(path), "found": [{"physics": "pin_offset", "parameters": {
+            "pin_offset": {"value": 0.0009, "unit": "m", "ci95": [0.0008, 0.001]}}, "evidence": {}}],
+            "filters_not_applied": [], "residual": {"before": 4.0, "after": 2.0}, "verdict": "found",
+            "unexplained": [], "report": str(work / "model_update" / "k"), "seconds": 1.0, "reused": False}
+
+    monkeypatch.setattr(mu, "update_engine", fake_update)
+    sim = SyntheticSimulator()
+    cfg = dataclasses.replace(tiny(), model_update="explain")
+    res = run_pipeline(cfg, tmp_path / "work", progress=False, simulator=sim)
+    assert len(seen["calib"]) == 3      # the calibration set, never a test recording
+    from pistonslap.recording import read_truth
+    files = sorted((tmp_path / "work" / "train_cases" / "cases").glob("*.h5"))
+    assert files and all(read_truth(f)["engine"]["piston"]["pin_offset"] == pytest.approx(0.0009)
+                         for f in files)
+    rig = sorted((tmp_path / "work" / "rig_cases" / "cases").glob("*.h5"))
+    assert rig and all(read_truth(f)["engine"]["piston"]["pin_offset"] != pytest.approx(0.0009)
+                       for f in rig)    # the rig keeps its own engine
+    assert res["model_update"]["engine"] == str(path)
+    assert any("Model update" in n and "pin_offset" in n for n in res["notes"])

@@ -240,6 +240,24 @@ class Selector:
         self.fit_seconds += time.perf_counter() - t0
         return out
 
+    def refit_starts(self, model: dict, step: float = 0.1) -> list[dict]:
+        """Starts for refitting ``model`` warm: itself, and when its last term is a
+        one-parameter model candidate, a bracket of ``step`` (unit coordinates) either
+        side and its "absent" value, so the refit has a profile to take a CI95 from
+        (one start alone gives a flat profile: a CI over the whole range)."""
+        starts = [model]
+        name = list(model)[-1] if model else None
+        cand = self.p.library[name] if name else None
+        if cand is None or cand.kind != "model" or cand.n_params != 1:
+            return starts
+        par = cand.parameters[0]
+        u0 = par.to_unit(model[name][par.name])
+        for u in (u0 - step, u0 + step):
+            starts.append({**model, name: {par.name: par.from_unit(min(max(u, 0.0), 1.0))}})
+        if par.nominal is not None:
+            starts.append({**model, name: {par.name: par.nominal}})
+        return starts
+
     def _fit_1d(self, names, start_models, label) -> FitResult:
         """One model parameter (the last term's), the others held at their warm values.
 
@@ -637,7 +655,7 @@ class Selector:
             changed = False
             for name in list(cur.model):
                 rest = {n: v for n, v in cur.model.items() if n != name}
-                f = self.fit(list(rest), [rest], label=f"prune {name}")
+                f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
                 self.history.append({"step": "prune-try", "model": list(rest), "chi2": f.chi2,
                                      "bic": f.bic})
                 k_t = self.p.library[name].n_params
