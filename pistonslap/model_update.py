@@ -77,7 +77,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     rows = one_per_point(calib_rows)
     engine = load_engine(engine_ref)
     from .config import to_mapping
-    key = _key({"v": 1, "engine": to_mapping(engine), "block": Path(block_path).name,
+    key = _key({"v": 2, "engine": to_mapping(engine), "block": Path(block_path).name,
                 "recordings": [r["case_id"] for r in rows], "cycles": EXPLAIN_CYCLES,
                 "max_terms": EXPLAIN_MAX_TERMS, "min_explained": EXPLAIN_MIN_EXPLAINED})
     out = Path(work) / "model_update" / key

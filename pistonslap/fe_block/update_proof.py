@@ -17,6 +17,13 @@ Measured (``python benchmarks/bench_fe_block_update.py --proof-only``,
 shared mesh, 94 x 4 FRFs, 2 % noise): side wall 6.550 -> 6.551 mm (+0.01 %),
 deck 11.000 -> 10.989 mm (-0.10 %), 22 of 22 test modes in 400-4000 Hz
 paired, min MAC 0.907, mean |df| 0.005 %, max 0.02 %; 267 s wall.
+Own mesh (``--own-mesh``), maxh 0.05: +2.43 % / -0.76 %, 3 test modes
+unpaired, min MAC 0.63. Own mesh on the near-converged size (``--own-mesh
+--maxh 0.025 --grading 0.4``, 105k DOFs, 1750 s): side wall +0.60 %, deck
++6.2 % (rated "weak": 0.07 % frequency per 1 %), 16 of 23 test modes paired,
+min MAC 0.62, mean |df| 0.11 %, max 0.45 % -- the frequencies fit, but the
+deck is barely identifiable from 400-4000 Hz and close modes pair badly
+across meshes.
 """
 from __future__ import annotations
 
