@@ -21,6 +21,8 @@ import hashlib
 import json
 from pathlib import Path
 
+#: bump when what explain returns for the same inputs changes (cached updates are then redone)
+UPDATE_VERSION = 2
 #: cycles kept per explain model run; the rest is explain's defaults
 EXPLAIN_CYCLES = 1
 EXPLAIN_MAX_TERMS = 2
@@ -74,10 +76,10 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     from .explain.simulator import SimSettings
     from .recording import Recording
 
+    from .config import to_mapping
     rows = one_per_point(calib_rows)
     engine = load_engine(engine_ref)
-    from .config import to_mapping
-    key = _key({"v": 2, "engine": to_mapping(engine), "block": Path(block_path).name,
+    key = _key({"v": UPDATE_VERSION, "engine": to_mapping(engine), "block": Path(block_path).name,
                 "recordings": [r["case_id"] for r in rows], "cycles": EXPLAIN_CYCLES,
                 "max_terms": EXPLAIN_MAX_TERMS, "min_explained": EXPLAIN_MIN_EXPLAINED})
     out = Path(work) / "model_update" / key

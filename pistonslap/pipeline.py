@@ -691,8 +691,9 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
         crows = store_features(cstore, ccases, settings, fdir, "calibration")
         from .cases.study import load_study
         from .model_update import update_engine
-        update = update_engine(cfg.engine or load_study(cfg.study).resolve(load_study(cfg.study).engine),
-                               crows, block, work, workers=workers, say=_say)
+        st0 = load_study(cfg.study)
+        update = update_engine(cfg.engine or st0.resolve(st0.engine), crows, block, work,
+                               workers=workers, say=_say)
         timings["model_update_s"] = time.perf_counter() - t
         found = ", ".join(f["physics"] for f in update["found"]) or "nothing"
         _say(f"model update: found {found}; training on "
