@@ -407,8 +407,11 @@ def base_feature_set(rows):
 def choose_phase_harmonics(phase_selection, n: int, n_cylinders: int = 4) -> tuple[int, ...]:
     """The ``n`` best-clustered harmonics, making sure at least one is odd.
 
-    An even harmonic alone cannot tell cylinders 180 deg apart in the cycle
-    (seed section 3.4: harmonic 2 separates 1/4 from 3/2 only); an odd one can.
+    An even harmonic (k cycles per 720 deg) cannot tell apart cylinders that
+    fire 360 deg apart (1/4 and 3/2: their phases differ by k x 180 deg; seed
+    section 3.4: harmonic 2 separates 1/4 from 3/2 only); an odd one can.
+    A second odd harmonic was tried (a choice by simulation-only CV): PNN CV
+    error 0.145 -> 0.162 on the paper study, so one is kept.
     """
     rank = [int(h) for h in phase_selection.ranking]
     chosen = rank[:n]
