@@ -108,7 +108,9 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
 def _summary(rep: dict, out: Path, *, reused: bool) -> dict:
     found = rep.get("found", [])
     model_side = [f for f in found if f.get("evidence", {}).get("kind") != "filter"]
-    return {"engine": rep.get("updated_engine") if model_side else None, "found": found,
+    # the file beside this report (the path inside it is stale if the work folder moved)
+    engine = str(out / "updated_engine.yaml") if model_side else None
+    return {"engine": engine, "found": found,
             "filters_not_applied": [f["physics"] for f in found if f not in model_side],
             "residual": rep.get("residual"), "verdict": rep.get("verdict"),
             "unexplained": rep.get("unexplained", []), "report": str(out),

@@ -31,7 +31,7 @@ def test_only_model_side_physics_change_the_training_engine(tmp_path):
     assert s["engine"] is None and s["filters_not_applied"] == ["block_mode"]
     rep["found"].append(_found("pin_offset", "model"))
     s = _summary(rep, tmp_path, reused=False)
-    assert s["engine"] == "E.yaml" and s["filters_not_applied"] == ["block_mode"]
+    assert s["engine"] == str(tmp_path / "updated_engine.yaml") and s["filters_not_applied"] == ["block_mode"]
     assert _summary({"found": [], "updated_engine": "E.yaml"}, tmp_path, reused=False)["engine"] is None
 
 
@@ -44,7 +44,7 @@ def test_a_finished_update_is_reused_without_simulating(tmp_path, monkeypatch):
     (tmp_path / "model_update" / "k" / "report.json").write_text(json.dumps(
         {"found": [_found("pin_offset", "model")], "updated_engine": "U.yaml", "residual": {}}))
     s = update_engine("toyota_3sfe", rows, "3sfe_sweep.yaml", tmp_path, say=lambda m: None)
-    assert s["reused"] and s["engine"] == "U.yaml"
+    assert s["reused"] and s["engine"] == str(tmp_path / "model_update" / "k" / "updated_engine.yaml")
     # the key covers the recordings, the engine and the block
     assert key_dirs[0]["recordings"] == ["c1"] and key_dirs[0]["block"] == "3sfe_sweep.yaml"
     assert key_dirs[0]["engine"]["name"] == "toyota_3sfe"
