@@ -17,9 +17,10 @@ so a rerun costs nothing.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
+
+from .cases.study import content_key as _key
 
 #: bump when what explain returns for the same inputs changes (cached updates are then redone)
 UPDATE_VERSION = 2
@@ -31,10 +32,6 @@ EXPLAIN_MAX_TERMS = 2
 #: differences at once no single term reaches 60 % (on the rig's calibration set pin offset
 #: removed 38 %), so here a term enters on the likelihood-ratio test and its CI alone.
 EXPLAIN_MIN_EXPLAINED = 0.0
-
-
-def _key(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def one_per_point(calib_rows) -> list[dict]:

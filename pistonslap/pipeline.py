@@ -28,7 +28,6 @@ their ``/truth`` is read only by :mod:`pistonslap.report.scoring`.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import shutil
 import sys
@@ -143,8 +142,8 @@ class RunConfig:
 # ------------------------------------------------------------------ helpers --
 
 def _key(obj) -> str:
-    from .cases.study import canonical_json
-    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:16]
+    from .cases.study import content_key
+    return content_key(obj)
 
 
 def _say(msg: str) -> None:
@@ -684,7 +683,7 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     kw = dict(workers=workers, scheduler=scheduler, backend=backend, progress=progress)
     settings = signal_settings(cfg)
     fdir = work / "features"
-    update = None
+    update = cstore = crows = None
     if cfg.model_update == "explain":
         # the calibration set first: the engine the training study simulates comes from it
         stage(0, f"model update: {len(ccases)} calibration recordings (normal clearance, own seeds), "
@@ -714,14 +713,16 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
              "(normal clearance, own seeds)")
     t = time.perf_counter()
     rstore, rsum = simulator(rcases, work / "rig_cases", "rig test", **kw)
-    cstore, csum = simulator(ccases, work / "calibration_cases", "rig calibration", **kw)
+    if cstore is None:  # already made for the model update otherwise
+        cstore, csum = simulator(ccases, work / "calibration_cases", "rig calibration", **kw)
     timings["simulate_rig_s"] = time.perf_counter() - t
     n_new = tsum.done + rsum.done + csum.done
 
     stage(3, "envelope features (band-pass, squared envelope, two-cycle harmonics)")
     t = time.perf_counter()
     trows = store_features(tstore, tcases, settings, fdir, "training")
-    crows = store_features(cstore, ccases, settings, fdir, "calibration")
+    if crows is None:
+        crows = store_features(cstore, ccases, settings, fdir, "calibration")
     rrows = store_features(rstore, rcases, settings, fdir, "rig")
     timings["features_s"] = time.perf_counter() - t
 

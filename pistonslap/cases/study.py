@@ -237,6 +237,11 @@ def canonical_json(obj) -> str:
     return json.dumps(_canonical(obj), sort_keys=True, separators=(",", ":"))
 
 
+def content_key(obj) -> str:
+    """16 hex digits of the sha256 of ``obj``'s canonical JSON: a cache key for plain data."""
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()[:16]
+
+
 def case_id(content: dict) -> str:
     """Stable 16-hex-digit id of a case's content (sha256 of its canonical JSON)."""
     return hashlib.sha256(canonical_json({"schema": CASE_SCHEMA, **content}).encode()).hexdigest()[:16]
