@@ -19,8 +19,9 @@ so a killed run resumes where it stopped and a second run simulates nothing::
 What reaches training: the simulated study's features and labels, and two
 things measured on the calibration recordings (rig runs at normal clearance
 with their own seeds, never the test recordings): the *amplitude variation*
-applied to the simulated features, and the *normal level* the detector's
-inputs (and the PNN's normal-referenced phases) are referenced to
+applied to the simulated features, and the *normal level*, harmonic by
+harmonic and operating point by operating point, the detector's inputs (and
+the PNN's normal-referenced phases) are referenced to
 (``RunConfig.level_reference``). Nothing
 from the test recordings reaches training, feature selection or scaling;
 their ``/truth`` is read only by :mod:`pistonslap.report.scoring`.
@@ -81,8 +82,10 @@ class RunConfig:
     loads_Nm: tuple | None = None
     fault_states: tuple | None = None
     rig_states: tuple | None = None
-    #: calibration set: rig runs at normal clearance at these points ...
-    calibration_points: tuple = ((1500.0, 80.0), (2000.0, 80.0), (3000.0, 80.0))
+    #: calibration set: rig runs at normal clearance at these points (every point of the
+    #: test design: the normal baseline a condition monitor keeps per operating point) ...
+    calibration_points: tuple = tuple((s, q) for s in (1500.0, 2000.0, 3000.0)
+                                      for q in (50.0, 80.0, 110.0))
     calibration_repeats: int = 3    #: ... this many times each (own seeds)
     band_hz: tuple = (400.0, 3200.0)
     n_harmonics: int = 40
@@ -97,9 +100,14 @@ class RunConfig:
     #: what MLP2 reads: "envelope_rms" (one robust level, the envelope's harmonic RMS) or
     #: "harmonics" (the seed: the GA-selected amplitudes); see DiagnosisPipeline
     severity_inputs: str = "envelope_rms"
-    #: reference MLP1's inputs to the engine's own normal level measured on the
-    #: calibration recordings (classifiers.reference_gain); False = gain 1 (the seed)
-    level_reference: bool = True
+    #: reference MLP1's (and the PNN's) inputs to the engine's own normal envelope measured
+    #: on the calibration recordings: "harmonics" = one gain per harmonic and calibration
+    #: point (classifiers.reference_harmonic_gains), "level" = one pooled gain
+    #: (classifiers.reference_gain), "none" = gain 1 (the seed)
+    level_reference: str = "harmonics"
+    #: calibration points whose recordings the model update (``model_update="explain"``)
+    #: explains (one recording each); the others are not needed to find model physics
+    update_points: tuple = ((1500.0, 80.0), (2000.0, 80.0), (3000.0, 80.0))
     #: what MLP1 reads: log amplitudes relative to the simulated normal engine at the nearest
     #: operating point ("normal"; chosen by the simulation-only CV of the paper study:
     #: Eq. (6) 0.10 against 0.23) or the amplitudes as they are ("none", the seed)
@@ -126,8 +134,7 @@ class RunConfig:
         check_choice("phase_reference", self.phase_reference, ("normal", "none"))
         check_choice("amplitude_reference", self.amplitude_reference, ("normal", "none"))
         check_choice("model_update", self.model_update, ("none", "explain"))
-        if not isinstance(self.level_reference, bool):
-            raise ConfigError("level_reference", self.level_reference, "true or false")
+        check_choice("level_reference", self.level_reference, ("harmonics", "level", "none"))
 
     @classmethod
     def quick(cls, **kw) -> "RunConfig":
@@ -573,14 +580,21 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
              "input does not separate 3x from 6x there); it rates every recording the mean target")
     st = pipe.stages(design.amplitudes, design.phases_deg, design.speed_rpm, design.load_Nm)
     # set after fitting and the training-fit scores: training rows are on the model's scale
-    gain, gain_points = 1.0, []
-    if cfg.level_reference and hasattr(pipe, "baseline_"):
-        gain, gain_points = pipe.reference_gain_from(
-            ca, [float(r["speed_rpm"]) for r in calib_rows], [float(r["load_Nm"]) for r in calib_rows])
-    _say(f"level reference: recordings x {gain:.3g} for MLP1 and the PNN (simulated / calibration "
-         f"normal level at {len(gain_points)} operating point(s))" if cfg.level_reference
-         else "level reference: off (gain 1)")
-    pipe.set_params(reference_gain=gain)
+    gain, gain_points, table = 1.0, [], None
+    cs, cq = [float(r["speed_rpm"]) for r in calib_rows], [float(r["load_Nm"]) for r in calib_rows]
+    if cfg.level_reference != "none" and hasattr(pipe, "baseline_"):
+        gain, gain_points = pipe.reference_gain_from(ca, cs, cq)
+    if cfg.level_reference == "harmonics" and hasattr(pipe, "baseline_"):
+        table, gain_points = pipe.reference_gains_from(ca, cs, cq)
+    if table is not None:
+        _say(f"level reference: recordings x per-harmonic gains for MLP1 and the PNN (simulated / "
+             f"calibration normal amplitude at {len(gain_points)} operating point(s), the nearest one "
+             "per recording)")
+    else:
+        _say(f"level reference: recordings x {gain:.3g} for MLP1 and the PNN (simulated / calibration "
+             f"normal level at {len(gain_points)} operating point(s))" if cfg.level_reference != "none"
+             else "level reference: off (gain 1)")
+    pipe.set_params(reference_gain=gain, reference_gains=table)
     train_fit = {
         "detection_fitness": fitness(st["p_slap"], design.y_slap),
         "localization_accuracy": float(np.mean(st["cylinder"][slap] == design.cylinder[slap])),
@@ -596,7 +610,8 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         "severity_inputs": cfg.severity_inputs, "phase_reference": phase_ref,
         "amplitude_reference": amp_ref,
         "severity_uninformative": [{"speed_rpm": sp, "cylinder": c} for sp, c in flat],
-        "level_reference": {"on": cfg.level_reference, "gain": gain, "points": gain_points},
+        "level_reference": {"on": cfg.level_reference != "none", "mode": cfg.level_reference,
+                            "gain": gain, "per_harmonic": table is not None, "points": gain_points},
         "hidden_size": {"detector": det_tab.rows(), "detector_best": det_tab.best,
                         "pnn_spread": pnn_tab.rows() if pnn_tab else [],
                         "pnn_spread_best": pnn_tab.best if pnn_tab else PNN().spread,
@@ -694,7 +709,9 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
         from .cases.study import load_study
         from .model_update import update_engine
         st0 = load_study(cfg.study)
-        update = update_engine(cfg.engine or st0.resolve(st0.engine), crows, block, work,
+        upts = {(round(float(s_)), round(float(q_))) for s_, q_ in cfg.update_points}
+        urows = [r for r in crows if (round(float(r["speed_rpm"])), round(float(r["load_Nm"]))) in upts]
+        update = update_engine(cfg.engine or st0.resolve(st0.engine), urows or crows, block, work,
                                workers=workers, say=_say)
         timings["model_update_s"] = time.perf_counter() - t
         found = ", ".join(f["physics"] for f in update["found"]) or "nothing"

@@ -206,3 +206,57 @@ def test_amplitude_reference_reads_log_ratio_to_the_normal_engine(train, tmp_pat
     assert [d["slap"] for d in got] == [True, True, False, False]
     with pytest.raises(ValueError, match="amplitude_reference"):
         clone(ref).set_params(amplitude_reference="x").fit(**train.fit_kwargs())
+
+
+def test_reference_harmonic_gains_are_per_harmonic_and_point():
+    from pistonslap.classifiers import reference_harmonic_gains
+    rng = np.random.default_rng(3)
+    sim = rng.uniform(1, 2, (3, 6))
+    pts = [(1500, 80), (2000, 80), (3000, 80)]
+    shape = np.array([1.0, 2.0, 0.5, 4.0, 1.0, 3.0])       # the real engine's other envelope shape
+    cal = np.vstack([sim[1] / shape, sim[1] / shape * 1.1, sim[2] / 2.0])
+    cal[2, 4] = 0.0                                        # a harmonic with no energy recorded
+    table, per = reference_harmonic_gains(sim, pts, cal, [(2000, 80), (2000, 80), (3000, 80)])
+    assert table["points"] == [[2000.0, 80.0], [3000.0, 80.0]]
+    np.testing.assert_allclose(table["gains"][0], shape * 2 / 2.1)        # mean of the two runs
+    g1 = np.array(table["gains"][1])
+    np.testing.assert_allclose(np.delete(g1, 4), 2.0)
+    assert g1[4] == pytest.approx(per[1]["ratio"])                       # falls back to the level
+    assert per[0]["gain_range"] == pytest.approx([min(shape) / 1.05, max(shape) / 1.05])
+    assert reference_harmonic_gains(sim, pts, cal[:1], [(2500, 80)]) == (None, [])
+
+
+def test_reference_gains_make_a_differently_shaped_normal_engine_read_normal(train):
+    base = DiagnosisPipeline(severity_inputs="envelope_rms", amplitude_reference="normal",
+                             phase_reference="normal").fit(**train.fit_kwargs())
+    rng = np.random.default_rng(4)
+    n = base.n_harmonics_
+    shape = np.exp(rng.normal(0.0, 0.7, n))                 # per-harmonic transfer difference
+    i = int(nearest_point(base.baseline_points_, 2000.0, 80.0)[0])
+    normal_model = base.baseline_amplitude_[i]
+    calib = np.vstack([normal_model / shape] * 2)            # the real engine's normal runs
+    table, per = base.reference_gains_from(calib, [2000.0] * 2, [80.0] * 2)
+    assert [p["speed_rpm"] for p in per] == [2000.0]
+    ref = copy.deepcopy(base).set_params(reference_gains=table)
+    # the engine's own normal run reads exactly as the model's normal engine ...
+    np.testing.assert_allclose(ref._detector_inputs(calib[:1], [2000.0], [80.0], ref._gain(calib[:1], 2000.0, 80.0)),
+                               base._detector_inputs(normal_model[None], [2000.0], [80.0], 1.0), atol=1e-12)
+    # ... and the same table applies at the nearest point for other loads; a scalar gain cannot do it
+    level = copy.deepcopy(base).set_params(reference_gain=float(per[0]["ratio"]))
+    x_level = level._detector_inputs(calib[:1], [2000.0], [80.0], level._gain(calib[:1], 2000.0, 80.0))
+    assert np.max(np.abs(x_level)) > 0.3
+    # severity stays on the model's scale
+    np.testing.assert_array_equal(ref.rate(calib, 2000.0, 80.0, [1, 1]), base.rate(calib, 2000.0, 80.0, [1, 1]))
+    # saved and loaded with the model
+    import tempfile
+    with tempfile.TemporaryDirectory() as t:
+        ref.save(t)
+        back = DiagnosisPipeline.load(t)
+    assert back.reference_gains == table
+    np.testing.assert_allclose(back.detect(calib, 2000.0, 80.0), ref.detect(calib, 2000.0, 80.0))
+    with pytest.raises(ValueError, match="reference_gains"):
+        clone(base).set_params(reference_gains={"points": [[2000, 80]], "gains": [[0.0] * n]}).fit(
+            **train.fit_kwargs())
+    with pytest.raises(ValueError, match="reference_gains"):
+        ref.set_params(reference_gains={"points": [[2000, 80]], "gains": [[1.0] * (n - 1)]}).detect(
+            calib, 2000.0, 80.0)

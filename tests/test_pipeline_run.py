@@ -114,6 +114,10 @@ def test_results_and_report(job):
     assert rj["training"]["phase_reference"] == "normal"
     model = json.loads((work / "model" / "model.json").read_text())
     assert model["reference_gain"] == pytest.approx(lr["gain"])
+    # per-harmonic referencing (the default): one gain per harmonic at the calibration point
+    assert lr["mode"] == "harmonics" and lr["per_harmonic"]
+    assert model["reference_gains"]["points"] == [[2000.0, 80.0]]
+    assert len(model["reference_gains"]["gains"][0]) == 40
     assert model["phase_reference"] == "normal" and model["severity_floor"] == pytest.approx(1 / 6)
     assert all(c["stage_severity"] >= 1 / 6 - 1e-12 for c in rj["cases"])
     # a clear synthetic signal: the three stages should get these right
@@ -165,7 +169,12 @@ def test_run_config_checks_the_referencing_options():
     with pytest.raises(ConfigError, match="level_reference"):
         RunConfig(level_reference="yes")
     q = RunConfig.quick()
-    assert (q.severity_inputs, q.phase_reference, q.level_reference) == ("envelope_rms", "normal", True)
+    assert (q.severity_inputs, q.phase_reference, q.level_reference) == ("envelope_rms", "normal",
+                                                                          "harmonics")
+    with pytest.raises(ConfigError, match="level_reference"):
+        RunConfig(level_reference=True)   # the pre-0.2 boolean: name the choices instead
+    # the default calibration set covers every point of the test design
+    assert len(RunConfig().calibration_points) == 9
 
 
 def test_run_cli_reports_bad_options(capsys):

@@ -13,7 +13,9 @@ Pipeline
     :class:`DiagnosisPipeline` (fit / diagnose / save / load), :class:`ModelError`.
 Level referencing
     :func:`reference_gain` -- simulated over recorded normal level from
-    normal calibration recordings (``DiagnosisPipeline(reference_gain=...)``).
+    normal calibration recordings (``DiagnosisPipeline(reference_gain=...)``);
+    :func:`reference_harmonic_gains` -- the same per harmonic and operating
+    point (``DiagnosisPipeline(reference_gains=...)``).
 Scores
     :func:`evaluate_stages` -- rates, confusion matrices, Eq. (6), the issue's
     targets (for reports; labels from evaluation bookkeeping only).
@@ -29,7 +31,7 @@ from .diagnosis import (SEED_AMPLITUDE_HARMONICS, SEED_PHASE_HARMONICS, Diagnosi
 from .fitness import fitness
 from .metrics import evaluate_stages
 from .pnn import PNN, embed_phases
-from .reference import reference_gain
+from .reference import reference_gain, reference_harmonic_gains
 from .selection import SelectionTable, select_hidden_size
 from .severity import (SEVERITY_TO_CLEARANCE, SeverityMLP, clearance_ratio_from_severity,
                        envelope_rms, severity_from_clearance_ratio)
@@ -38,6 +40,7 @@ __all__ = [
     "DetectionMLP", "PNN", "embed_phases", "SeverityMLP", "SEVERITY_TO_CLEARANCE",
     "clearance_ratio_from_severity", "severity_from_clearance_ratio", "envelope_rms",
     "reference_gain",
+    "reference_harmonic_gains",
     "fitness", "evaluate_stages", "select_hidden_size", "SelectionTable",
     "DiagnosisPipeline", "ModelError", "SEED_AMPLITUDE_HARMONICS", "SEED_PHASE_HARMONICS",
     "FeatureSet", "build_seed_design", "labels_from_clearance_factors", "vary_features",

@@ -53,7 +53,10 @@ def diagnose_file(pipe, path):
 
 
 def rereference(pipe, paths):
-    """Set ``pipe.reference_gain`` from normal-clearance recordings of the engine to diagnose.
+    """Re-reference ``pipe`` to normal-clearance recordings of the engine to diagnose.
+
+    Sets ``reference_gains`` (per harmonic and operating point) when the model
+    was saved with such a table, else ``reference_gain``.
 
     Parameters
     ----------
@@ -65,6 +68,7 @@ def rereference(pipe, paths):
     Returns
     -------
     gain : float
+        The pooled level gain (also set when the per-harmonic table is).
     per_point : list of dict
 
     Raises
@@ -93,7 +97,10 @@ def rereference(pipe, paths):
         got = ", ".join(sorted({f"{s:g} rpm/{q:g} N m" for s, q in zip(speeds, loads)}))
         raise ModelError(f"--calibration: recordings at {got}; allowed: recordings at one of the "
                          f"model's normal operating points ({have})")
-    pipe.set_params(reference_gain=gain)
+    table = None
+    if pipe.reference_gains is not None:
+        table, per = pipe.reference_gains_from(np.vstack(amps), speeds, loads)
+    pipe.set_params(reference_gain=gain, reference_gains=table)
     return gain, per
 
 
@@ -104,7 +111,8 @@ def _diagnose(args) -> int:
     if args.calibration:
         old = pipe.reference_gain
         gain, per = rereference(pipe, args.calibration)
-        print(f"pistonslap diagnose: note: reference gain {gain:.4g} from {len(args.calibration)} "
+        kind = "per-harmonic gains and " if pipe.reference_gains is not None else ""
+        print(f"pistonslap diagnose: note: {kind}reference gain {gain:.4g} from {len(args.calibration)} "
               f"calibration recording(s) at {len(per)} operating point(s) (model's: {old:.4g})",
               file=sys.stderr)
     failed = 0
@@ -130,9 +138,9 @@ def register(subparsers):
                     "severity, clearance_ratio}; cylinder/severity/clearance_ratio are null "
                     "when no slap is detected. Severity is on the seed's scale (0.5 = 3x, "
                     "1.0 = 6x normal clearance); clearance_ratio = 6 x severity. Never reads "
-                    "/truth. A model from `pistonslap run` is referenced to the normal level of "
+                    "/truth. A model from `pistonslap run` is referenced to the normal envelope of "
                     "the engine its calibration recordings came from (model.json "
-                    "reference_gain); for another engine or measuring chain pass normal-clearance "
+                    "reference_gains, per harmonic and operating point); for another engine or measuring chain pass normal-clearance "
                     "recordings of it with --calibration.")
     p.add_argument("--model", required=True, metavar="DIR",
                    help="model folder written by DiagnosisPipeline.save")

@@ -39,7 +39,7 @@ from sklearn.utils.validation import check_is_fitted
 from ..config import PistonslapError
 from .detection import DetectionMLP
 from .pnn import PNN
-from .reference import reference_gain
+from .reference import check_reference_gains, reference_gain, reference_harmonic_gains
 from .severity import SeverityMLP, clearance_ratio_from_severity, envelope_rms
 
 #: Amplitude harmonics the seed's GA chose, in the seed's rank order.
@@ -143,7 +143,7 @@ def excess_log_amplitudes(amplitudes, speed_rpm, load_Nm, points, mean_amplitude
     A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
     ref = np.asarray(mean_amplitude, dtype=float)[nearest_point(points, speed_rpm, load_Nm)]
     tiny = np.finfo(float).tiny
-    return np.log10(np.maximum(float(gain) * A, tiny) / np.maximum(ref, tiny))
+    return np.log10(np.maximum(np.asarray(gain, dtype=float) * A, tiny) / np.maximum(ref, tiny))
 
 
 def nearest_point(points, speed_rpm, load_Nm):
@@ -170,8 +170,9 @@ def excess_phases(amplitudes, phases_deg, speed_rpm, load_Nm, points, baseline, 
     amplitudes, phases_deg : ndarray, shape (n, n_harmonics)
     speed_rpm, load_Nm : ndarray, shape (n,)
     points, baseline : from :func:`normal_baseline`
-    gain : float
-        Level reference of the rows (1 for simulation; see ``reference_gain``).
+    gain : float or ndarray, shape (n, n_harmonics)
+        Level reference of the rows (1 for simulation; see ``reference_gain``
+        and ``reference_gains``).
 
     Returns
     -------
@@ -245,6 +246,14 @@ class DiagnosisPipeline(BaseEstimator):
         unreferenced: a gain measured at normal clearance says how the normal
         engine differs from the model, not how its slap does. Training rows
         (simulation) are on the model's scale: ``fit`` uses gain 1.
+    reference_gains : dict or None, default=None
+        Level *and shape* referencing, per harmonic and operating point:
+        ``{"points": [[speed_rpm, load_Nm], ...], "gains": [[g_1, ..., g_n], ...]}``
+        (:func:`pistonslap.classifiers.reference_harmonic_gains`, from normal
+        calibration recordings at those points). Each row is multiplied
+        harmonic by harmonic by the gains of the nearest point (nearest speed,
+        then load) wherever ``reference_gain`` would multiply it; when set, it
+        replaces ``reference_gain``. MLP2 stays unreferenced, as above.
     threshold : float, default=0.5
         Slap when the detector output ``p_slap >= threshold``.
     signal_settings : dict or None
@@ -264,6 +273,7 @@ class DiagnosisPipeline(BaseEstimator):
                  amplitude_harmonics=SEED_AMPLITUDE_HARMONICS, severity_harmonics=None,
                  phase_harmonics=SEED_PHASE_HARMONICS, severity_inputs="harmonics",
                  phase_reference="none", severity_floor=None, reference_gain=1.0,
+                 reference_gains=None,
                  threshold=0.5, signal_settings=None, amplitude_reference="none"):
         self.detector = detector
         self.locator = locator
@@ -276,6 +286,7 @@ class DiagnosisPipeline(BaseEstimator):
         self.amplitude_reference = amplitude_reference
         self.severity_floor = severity_floor
         self.reference_gain = reference_gain
+        self.reference_gains = reference_gains
         self.threshold = threshold
         self.signal_settings = signal_settings
 
@@ -301,11 +312,23 @@ class DiagnosisPipeline(BaseEstimator):
                                                                 load[rows])
         _, self.baseline_amplitude_ = normal_amplitudes(A[rows], speed[rows], load[rows])
 
+    def _gain(self, A, speed, load):
+        """The referencing gain of rows ``A``: a float, or (n, n_harmonics) from ``reference_gains``."""
+        if self.reference_gains is None:
+            return float(self.reference_gain)
+        P, G = check_reference_gains(self.reference_gains, A.shape[1])
+        if speed is None or load is None:
+            raise ValueError("reference_gains: needs speed_rpm and load_Nm of the rows")
+        n = A.shape[0]
+        s = np.broadcast_to(np.asarray(speed, dtype=float), (n,))
+        q = np.broadcast_to(np.asarray(load, dtype=float), (n,))
+        return G[nearest_point(P, s, q)]
+
     def _detector_inputs(self, A, speed, load, gain):
         """MLP1 inputs of full amplitude rows ``A`` (n, n_harmonics)."""
         amp, _, _ = self._indices(A.shape[1])
         if self.amplitude_reference != "normal":
-            return float(gain) * A[:, amp]
+            return (np.asarray(gain, dtype=float) * A)[:, amp]
         if speed is None or load is None:
             raise ValueError("detect: amplitude_reference='normal' needs speed_rpm and load_Nm")
         X = excess_log_amplitudes(A, speed, load, self.baseline_points_, self.baseline_amplitude_, gain)
@@ -336,6 +359,8 @@ class DiagnosisPipeline(BaseEstimator):
         g = self.reference_gain
         if not (isinstance(g, (int, float, np.floating)) and np.isfinite(g) and g > 0):
             raise ValueError(f"reference_gain: got {g!r}; allowed: a finite number > 0")
+        if self.reference_gains is not None:
+            check_reference_gains(self.reference_gains)
 
     def _inputs(self, amplitudes, phases_deg, speed_rpm, load_Nm, *, fitted=True):
         A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
@@ -456,14 +481,43 @@ class DiagnosisPipeline(BaseEstimator):
             1.0 when no operating point is shared.
         per_point : list of dict
         """
+        A, pts = self._normal_recordings("reference_gain_from", "baseline_", amplitudes, speed_rpm,
+                                         load_Nm)
+        return reference_gain(np.abs(self.baseline_), self.baseline_points_, A, pts)
+
+    def _normal_recordings(self, caller, needs, amplitudes, speed_rpm, load_Nm):
+        """Checked rows of normal recordings and their (speed_rpm, load_Nm) points."""
         check_is_fitted(self, "detector_")
-        if not hasattr(self, "baseline_"):
-            raise ValueError("reference_gain_from: this model has no normal baseline (it was "
+        if not hasattr(self, needs):
+            raise ValueError(f"{caller}: this model has no normal baseline (it was "
                              "trained without normal rows)")
         A, _, speed, load = self._inputs(amplitudes, np.zeros_like(np.atleast_2d(amplitudes)),
                                          speed_rpm, load_Nm)
-        return reference_gain(np.abs(self.baseline_), self.baseline_points_, A,
-                              list(zip(speed.tolist(), load.tolist())))
+        return A, list(zip(speed.tolist(), load.tolist()))
+
+    def reference_gains_from(self, amplitudes, speed_rpm, load_Nm):
+        """The ``reference_gains`` table for an engine, from normal recordings of it.
+
+        Per harmonic and shared operating point, the model's normal amplitude
+        (the training's healthy baseline) over the recordings' mean
+        (:func:`pistonslap.classifiers.reference_harmonic_gains`). Does not set
+        it: ``pipe.set_params(reference_gains=table)``.
+
+        Parameters
+        ----------
+        amplitudes : array-like, shape (n, n_harmonics)
+            Envelope harmonic amplitudes of normal recordings of the engine.
+        speed_rpm, load_Nm : float or array-like, shape (n,)
+
+        Returns
+        -------
+        table : dict or None
+            None when no operating point is shared.
+        per_point : list of dict
+        """
+        A, pts = self._normal_recordings("reference_gains_from", "baseline_amplitude_", amplitudes,
+                                         speed_rpm, load_Nm)
+        return reference_harmonic_gains(self.baseline_amplitude_, self.baseline_points_, A, pts)
 
     # ------------------------------------------------------------- stages
     def detect(self, amplitudes, speed_rpm=None, load_Nm=None):
@@ -477,7 +531,7 @@ class DiagnosisPipeline(BaseEstimator):
         if speed_rpm is not None:
             speed_rpm = np.broadcast_to(np.asarray(speed_rpm, dtype=float), (A.shape[0],))
             load_Nm = np.broadcast_to(np.asarray(load_Nm, dtype=float), (A.shape[0],))
-        X = self._detector_inputs(A, speed_rpm, load_Nm, float(self.reference_gain))
+        X = self._detector_inputs(A, speed_rpm, load_Nm, self._gain(A, speed_rpm, load_Nm))
         return self.detector_.predict_proba(X)[:, 1]
 
     def locate(self, phases_deg, amplitudes=None, speed_rpm=None, load_Nm=None):
@@ -494,7 +548,7 @@ class DiagnosisPipeline(BaseEstimator):
                 raise ValueError("locate: phase_reference='normal' needs amplitudes, speed_rpm "
                                  "and load_Nm too")
             A, P, speed, load = self._inputs(amplitudes, P, speed_rpm, load_Nm)
-            P = self._locator_phases(A, P, speed, load, float(self.reference_gain))
+            P = self._locator_phases(A, P, speed, load, self._gain(A, speed, load))
         return self.locator_.predict(P[:, ph]).astype(int)
 
     def rate(self, amplitudes, speed_rpm, load_Nm, cylinder=None):
@@ -606,6 +660,7 @@ class DiagnosisPipeline(BaseEstimator):
                 "amplitude_reference": str(self.amplitude_reference),
                 "severity_floor": None if self.severity_floor is None else float(self.severity_floor),
                 "reference_gain": float(self.reference_gain),
+                "reference_gains": self.reference_gains,
                 "threshold": float(self.threshold),
                 "signal_settings": _jsonable(self.signal_settings),
                 "stages": stages,
@@ -661,6 +716,7 @@ class DiagnosisPipeline(BaseEstimator):
                        amplitude_reference=meta.get("amplitude_reference", "none"),
                        severity_floor=meta.get("severity_floor"),
                        reference_gain=float(meta.get("reference_gain", 1.0)),
+                       reference_gains=meta.get("reference_gains"),
                        threshold=float(meta["threshold"]),
                        signal_settings=meta["signal_settings"])
             pipe._check_options()

@@ -215,12 +215,20 @@ def _level_note(tr) -> str:
     if not lr or not lr.get("on"):
         return "Level reference: off (MLP1 reads the recordings' amplitudes as they are)."
     pts = ", ".join(f"{p['speed_rpm']:g} rpm/{p['load_Nm']:g} N m: {p['ratio']:.3g}" for p in lr["points"])
-    return (f"Level reference: MLP1 (and the PNN's normal-referenced phases) read the recordings' "
-            f"harmonics x {lr['gain']:.3g}, the simulated healthy engine's envelope RMS over that of "
-            f"the normal calibration recordings ({pts or 'no shared operating point, gain 1'}); "
-            "calibration recordings are separate runs, never the diagnosed ones. MLP2 reads "
+    tail = ("calibration recordings are separate runs, never the diagnosed ones. MLP2 reads "
             "unreferenced amplitudes. For recordings of another engine or measuring chain: "
             "pistonslap diagnose --calibration NORMAL.h5 ...")
+    if lr.get("per_harmonic"):
+        rng = ", ".join(f"{p['speed_rpm']:g}/{p['load_Nm']:g}: {p['gain_range'][0]:.2g}-{p['gain_range'][1]:.2g}"
+                        for p in lr["points"] if "gain_range" in p)
+        return (f"Level reference: MLP1 (and the PNN's normal-referenced phases) read each recording's "
+                f"harmonics times per-harmonic gains of the nearest calibration point: the simulated "
+                f"healthy engine's mean amplitude over the normal calibration recordings' mean, harmonic "
+                f"by harmonic (envelope RMS ratio {pts}; per-harmonic range {rng}), which corrects the "
+                f"shape of the normal envelope as well as its level; " + tail)
+    return (f"Level reference: MLP1 (and the PNN's normal-referenced phases) read the recordings' "
+            f"harmonics x {lr['gain']:.3g}, the simulated healthy engine's envelope RMS over that of "
+            f"the normal calibration recordings ({pts or 'no shared operating point, gain 1'}); " + tail)
 
 
 def _amplitude_note(tr) -> str:
