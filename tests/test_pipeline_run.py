@@ -27,7 +27,8 @@ from pistonslap.signal.synthetic import synthetic_recording
 
 FIGS = ("fig07_raw_envelope.png", "fig08_envelopes_vs_load.png", "fig10_phase_polar.png",
         "fig12_impulse_phase_demo.png", "fig20_sim_vs_rig.png", "fig23_mlp1_outputs.png",
-        "fig24_mlp2_outputs.png", "confusion_detection.png", "confusion_localization.png")
+        "fig24_mlp2_outputs.png", "confusion_detection.png", "confusion_localization.png",
+        "reference_gains.png")
 
 
 class SyntheticSimulator:

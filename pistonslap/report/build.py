@@ -160,6 +160,10 @@ def write_report(ctx: dict, out) -> dict:
     _save(F.fig_confusion(loc["confusion"], loc["confusion_labels"], "localization (rig slap cases)",
                           "PNN cylinder", "true cylinder"), out, "confusion_localization.png", made)
     tr = ctx["training"]
+    table = getattr(ctx.get("pipeline"), "reference_gains", None)
+    if table:
+        _save(F.fig_reference_gains(table, "Reference: simulated healthy / calibration amplitude per harmonic"),
+              out, "reference_gains.png", made)
     hs = tr["hidden_size"]
     if hs["detector"]:
         _save(F.fig_selection(hs["detector"], "hidden_layer_sizes", "MLP1 hidden size (CV Eq. 6)"),
@@ -329,7 +333,8 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 <ul>{notes}</ul>
 <h2>Targets</h2>{tgt_html}
 <h2>Stage 1: detection (MLP1, amplitude harmonics {tr['amplitude_harmonics']})</h2>
-<p>{_esc(_level_note(tr))}</p><p>{_esc(_amplitude_note(tr))}</p>{det_tab}
+<p>{_esc(_level_note(tr))}</p>{fig('reference_gains.png', 'per-harmonic reference gains per calibration point (1 = the model matches the engine)')}
+<p>{_esc(_amplitude_note(tr))}</p>{det_tab}
 {fig('confusion_detection.png', 'detection confusion matrix (rows: truth)')}
 {fig('fig23_mlp1_outputs.png', 'Fig. 23 counterpart: MLP1 output case by case')}
 <h2>Stage 2: localization (PNN, phase harmonics {tr['phase_harmonics']})</h2>

@@ -87,6 +87,25 @@ def fig_sim_vs_rig(pairs, title=""):
     return fig
 
 
+def fig_reference_gains(table, title=""):
+    """Per-harmonic reference gains: simulated healthy over calibration amplitude, per point.
+
+    ``table``: ``{"points": [[speed_rpm, load_Nm], ...], "gains": [[g_1, ...], ...]}``
+    (:func:`pistonslap.classifiers.reference_harmonic_gains`). 1 = the model's normal
+    envelope matches the engine's in that harmonic; a flat line = a level difference only.
+    """
+    fig, ax = plt.subplots(figsize=(9, 3.4), layout="constrained")
+    for (s, q), g in zip(table["points"], table["gains"]):
+        ax.semilogy(np.arange(1, len(g) + 1), g, marker=".", lw=1, label=f"{s:g} rpm / {q:g} N m")
+    ax.axhline(1.0, color="k", lw=0.6)
+    ax.set_xlabel("harmonic of the two-cycle squared envelope")
+    ax.set_ylabel("gain (simulated / recorded)")
+    ax.legend(fontsize=7, ncol=3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return fig
+
+
 def fig_confusion(matrix, labels, title, xlabel="predicted", ylabel="true"):
     m = np.asarray(matrix)
     fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(labels), 1.0 + 0.8 * len(labels)), layout="constrained")
