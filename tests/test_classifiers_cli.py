@@ -126,3 +126,28 @@ def test_diagnose_calibration_sets_the_reference_gain(model_dir, tmp_path, capsy
     err = capsys.readouterr().err
     assert "--calibration" in err and "2000 rpm/80 N m" in err and "allowed" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_diagnose_calibration_rebuilds_a_per_harmonic_table(model_dir, tmp_path, capsys):
+    # a model saved with a per-harmonic table (as `pistonslap run` saves it) ...
+    pipe = DiagnosisPipeline.load(model_dir)
+    npts = len(pipe.baseline_points_)
+    pipe.set_params(reference_gains={"points": pipe.baseline_points_.tolist(),
+                                     "gains": [[1.0] * pipe.n_harmonics_] * npts})
+    tabled = pipe.save(tmp_path / "tabled")
+    # ... re-referenced to a measuring chain at half the sensitivity: the table is rebuilt
+    quiet = _rec(1500.0, 50.0, 1.0, 1, seed=2101)
+    quiet["accel"].data[:] *= 0.5
+    quiet.write(tmp_path / "normal_quiet.h5")
+    _rec(1500.0, 50.0, 6.0, 1, seed=2102).write(tmp_path / "slap.h5")
+    assert main(["diagnose", "--model", str(tabled), "--calibration", str(tmp_path / "normal_quiet.h5"),
+                 str(tmp_path / "slap.h5")]) == 0
+    out = capsys.readouterr()
+    assert "per-harmonic gains and reference gain" in out.err
+    from pistonslap.classifiers.cli import rereference
+    back = DiagnosisPipeline.load(tabled)
+    rereference(back, [str(tmp_path / "normal_quiet.h5")])
+    assert back.reference_gains["points"] == [[1500.0, 50.0]]
+    g = back.reference_gains["gains"][0]
+    # squared envelope of a chain at half sensitivity: about 4x the gain in most harmonics
+    assert 2.5 < float(sorted(g)[len(g) // 2]) < 6.5
