@@ -140,8 +140,8 @@ def register(subparsers):
                     "1.0 = 6x normal clearance); clearance_ratio = 6 x severity. Never reads "
                     "/truth. A model from `pistonslap run` is referenced to the normal envelope of "
                     "the engine its calibration recordings came from (model.json "
-                    "reference_gains, per harmonic and operating point); for another engine or measuring chain pass normal-clearance "
-                    "recordings of it with --calibration.")
+                    "reference_gains, per harmonic and operating point); for another engine or "
+                    "measuring chain pass normal-clearance recordings of it with --calibration.")
     p.add_argument("--model", required=True, metavar="DIR",
                    help="model folder written by DiagnosisPipeline.save")
     p.add_argument("--calibration", action="append", metavar="NORMAL.h5", default=[],
