@@ -119,3 +119,57 @@ def test_a_warm_refit_has_a_profile_ci():
     half = 1.96 / (prob.amp * np.linalg.norm(prob.shape))
     assert lo < 4.0 < hi and (hi - lo) / 2 == pytest.approx(half, rel=0.25)
     assert f.model["knob"]["k"] == pytest.approx(4.0, abs=0.1)
+
+
+class _Dial(ModelCandidate):
+    name = "dial"
+    parameters = (Parameter("d", "1", 0.0, 10.0, 0.0),)
+
+
+class _TwoKnobProblem(_AnalyticProblem):
+    """Two independent effects: z = a (k - k*) sin + b (d - d*) cos (+ noise)."""
+
+    def __init__(self, k_true, d_true, a, b, n=200, noise=0.01, seed=0):
+        super().__init__(k_true, a, n=n, noise=noise, seed=seed)
+        self.library = {"knob": _Knob(), "dial": _Dial()}
+        self.cos = np.cos(np.linspace(0, 3 * np.pi, n))
+        self.d_true, self.b = d_true, b
+
+    def _comp(self, model):
+        c = super()._comp(model)
+        d = model.get("dial", {}).get("d", 0.0)
+        c.z = c.z + self.b * (d - self.d_true) * self.cos[None, :]
+        return c
+
+
+def test_pruning_keeps_two_needed_terms_by_the_forward_test():
+    # both effects present and independent: both are added, and the backward step's test
+    # (the rest refitted, the term at "absent" against the full model) keeps each of them
+    prob = _TwoKnobProblem(k_true=4.0, d_true=6.0, a=0.3, b=0.2)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4))
+    res = sel.select()
+    assert set(res.model) == {"knob", "dial"}
+    assert res.model["knob"]["k"] == pytest.approx(4.0, abs=0.2)
+    assert res.model["dial"]["d"] == pytest.approx(6.0, abs=0.2)
+    tries = [h for h in sel.history if h["step"] == "prune-try"]
+    assert {h["candidate"] for h in tries} == {"knob", "dial"}
+    for h in tries:   # the drop is the one the forward step would see: far above the threshold
+        assert h["lr_drop"] > 10 * h["lr_threshold"]
+    assert not [h for h in sel.history if h["step"] == "prune"]
+
+
+def test_pruning_removes_a_term_that_adds_nothing_to_the_refitted_rest():
+    # a two-term model where the dial does nothing (as a poorly converged forward step
+    # can leave one): against the knob refitted alone it fails the forward test and goes
+    prob = _TwoKnobProblem(k_true=4.0, d_true=0.0, a=0.3, b=0.0)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=0, min_explained=0.0, refine_1d=4))
+    knob = sel.fit(["knob"], [{"knob": {"k": v}} for v in (2.0, 5.0, 8.0)])
+    two = sel.fit(["knob", "dial"], [{"knob": knob.model["knob"], "dial": {"d": 3.0}}])
+    sel.evidence = {"knob": {"tests": 2}, "dial": {"tests": 2}}
+    res = sel.select(base=two)
+    assert set(res.model) == {"knob"}
+    assert res.model["knob"]["k"] == pytest.approx(4.0, abs=0.2)
+    pruned = [h for h in sel.history if h["step"] == "prune"]
+    assert [h["candidate"] for h in pruned] == ["dial"]
+    kept = [h for h in sel.history if h["step"] == "prune-try" and h["candidate"] == "knob"]
+    assert kept and kept[0]["lr_drop"] > kept[0]["lr_threshold"]

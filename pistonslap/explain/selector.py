@@ -22,7 +22,9 @@ The loop (after the toy checks in the project notes):
    test at family-wise level ``alpha`` with a Bonferroni correction over the
    candidates screened, its CI95 excludes "absent", it removes at least
    ``min_explained`` of the located excess, and the effective BIC drops;
-   then backward pruning (a term goes when removing it fails the same test).
+   then backward pruning: each term's rest is refitted without it and the term
+   goes when, against that refit (with the term at "absent", simulated alike),
+   it fails the same likelihood-ratio test (:meth:`Selector.lr_drop`).
 4. **Confidence**: for one-parameter fits the profile interval
    ``chi2 <= chi2_min + 3.84 s^2 phi`` (``s^2 = max(1, reduced chi2)``);
    for filters ``cov = s^2 phi (J^T J)^-1`` from the Jacobian.
@@ -138,6 +140,19 @@ class Selector:
     def phi_of(self, name: str | None) -> float:
         # the few scatter features (one per band) are treated as independent
         return 1.0 if name is not None and self.features_of(name) == "scatter" else self.phi
+
+    def lr_drop(self, without: FitResult, with_: FitResult, name: str) -> float:
+        """Chi-square drop (effective units) that candidate ``name`` gives.
+
+        ``without`` is the model with ``name`` at its "absent" values, simulated
+        as its fits are (:meth:`absent`), ``with_`` the model with it; both are
+        judged on the candidate's own features and ``phi``. Forward steps and
+        backward pruning both decide with it, so a term is pruned exactly when
+        it would not have been added to the rest.
+        """
+        ph = self.phi_of(name)
+        r0, r1 = self.res(without.comparisons, name), self.res(with_.comparisons, name)
+        return float(r0 @ r0 - r1 @ r1) / ph
 
     def lr_threshold(self, k: int, n_tests: int) -> float:
         """Chi-square drop (effective units) a ``k``-parameter addition needs (Bonferroni)."""
@@ -616,11 +631,10 @@ class Selector:
             scored = []
             for f_, name_ in fits:
                 ref_ = self.absent(cur, name_)
-                ph = self.phi_of(name_)
-                r_ref, r_f = self.res(ref_.comparisons, name_), self.res(f_.comparisons, name_)
-                drop_ = float(r_ref @ r_ref - r_f @ r_f) / ph
+                drop_ = self.lr_drop(ref_, f_, name_)
                 k_ = self.p.library[name_].n_params
-                scored.append((-drop_ + k_ * math.log(max(r_f.size / ph, 2.0)), f_, name_, ref_, drop_))
+                n_ = self.res(f_.comparisons, name_).size / self.phi_of(name_)
+                scored.append((-drop_ + k_ * math.log(max(n_, 2.0)), f_, name_, ref_, drop_))
             d_bic, f, name, ref, drop = min(scored, key=lambda t: t[0])
             k_new = self.p.library[name].n_params
             thr = self.lr_threshold(k_new, n_tests)
@@ -649,18 +663,23 @@ class Selector:
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
             self.evidence = cur_evidence
-        # backward pruning with warm starts
+        # backward pruning with warm starts: the rest refitted without the term, then the
+        # forward step's test (same reference, features, phi and Bonferroni count) on it
         changed = True
         while changed and len(cur.model) > 1:
             changed = False
             for name in list(cur.model):
                 rest = {n: v for n, v in cur.model.items() if n != name}
                 f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
+                drop = self.lr_drop(self.absent(f, name), cur, name)
+                n_tests = getattr(self, "evidence", {}).get(name, {}).get("tests", len(self.p.library))
+                thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
                 self.history.append({"step": "prune-try", "model": list(rest), "chi2": f.chi2,
-                                     "bic": f.bic})
-                k_t = self.p.library[name].n_params
-                if (f.chi2 - cur.chi2) / self.phi < self.lr_threshold(k_t, len(self.p.library)):
-                    self.progress(f"  pruned {name}: BIC {cur.bic:.1f} -> {f.bic:.1f}")
+                                     "bic": f.bic, "candidate": name, "lr_drop": drop,
+                                     "lr_threshold": thr})
+                if drop < thr:
+                    self.progress(f"  pruned {name}: LR drop {drop:.1f} < {thr:.1f} once the rest "
+                                  f"is refitted; BIC {cur.bic:.1f} -> {f.bic:.1f}")
                     self.history.append({"step": "prune", "candidate": name, "bic": f.bic})
                     getattr(self, "evidence", {}).pop(name, None)
                     cur = f
