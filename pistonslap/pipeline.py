@@ -77,6 +77,10 @@ class RunConfig:
     #: edge the tacho detector cannot see, so the first complete firing-anchored
     #: cycle starts at 720 deg and 4 recorded cycles give the 2 the features need
     cycles: int = 4
+    #: engine cycles recorded per *training* case; None = ``cycles``. The simulated slap is
+    #: not periodic (the envelope RMS of two two-cycle blocks of one 4-cycle 6x simulation
+    #: differ by 10-38 %): more cycles average the training targets steadier
+    training_cycles: int | None = None
     warmup_cycles: int = 1
     speeds_rpm: tuple | None = None
     loads_Nm: tuple | None = None
@@ -125,6 +129,8 @@ class RunConfig:
 
     def __post_init__(self):
         check_range("cycles", self.cycles, 4, 100)
+        if self.training_cycles is not None:
+            check_range("training_cycles", self.training_cycles, 4, 100)
         check_range("warmup_cycles", self.warmup_cycles, 0, 10)
         check_range("calibration_repeats", self.calibration_repeats, 2, 100)
         check_range("cv", self.cv, 2, 20)
@@ -208,8 +214,8 @@ def _grid(grid, speeds, loads):
     return OperatingGrid(s, q)
 
 
-def _simulation(sim, cfg: RunConfig):
-    return dataclasses.replace(sim, cycles=cfg.cycles, warmup_cycles=cfg.warmup_cycles,
+def _simulation(sim, cfg: RunConfig, cycles: int | None = None):
+    return dataclasses.replace(sim, cycles=cycles or cfg.cycles, warmup_cycles=cfg.warmup_cycles,
                                outputs="minimal", channels=KEEP_CHANNELS)
 
 
@@ -245,7 +251,7 @@ def training_cases(cfg: RunConfig, block_path: str):
     if not states:
         raise ConfigError("fault_states", cfg.fault_states, "names of the study's fault states")
     st = dataclasses.replace(st, operating_points=grid, fault_states=states, block=block_path,
-                             simulation=_simulation(st.simulation, cfg))
+                             simulation=_simulation(st.simulation, cfg, cfg.training_cycles))
     if cfg.engine is not None:
         st = dataclasses.replace(st, engine=resolve_engine(cfg.engine))
     return st, expand_study(st)
@@ -722,7 +728,7 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     study, tcases = training_cases(cfg, block)
 
     stage(1, f"training study '{study.name}' ({cfg.label} design): {len(tcases)} simulated cases, "
-             f"{cfg.cycles} cycles each, block {Path(block).name}")
+             f"{cfg.training_cycles or cfg.cycles} cycles each, block {Path(block).name}")
     t = time.perf_counter()
     tstore, tsum = simulator(tcases, work / "train_cases", f"train {study.name}", **kw)
     timings["simulate_training_s"] = time.perf_counter() - t
@@ -831,6 +837,8 @@ def _run(args) -> int:
     over = {}
     if args.cycles is not None:
         over["cycles"] = args.cycles
+    if args.training_cycles is not None:
+        over["training_cycles"] = args.training_cycles
     if args.block is not None:
         over["block"] = args.block
     if args.engine is not None:
@@ -862,6 +870,8 @@ def register(subparsers) -> None:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run simulations on a Dask cluster")
     p.add_argument("--local-cluster", action="store_true", help="run simulations on a Dask LocalCluster")
     p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 4, at least 4)")
+    p.add_argument("--training-cycles", type=int, metavar="N",
+                   help="engine cycles recorded per training case (default: as --cycles)")
     p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_sweep)")
     p.add_argument("--engine", help="engine YAML the training study simulates (e.g. the "
                                     "updated_engine.yaml of `pistonslap explain`; default: the study's)")

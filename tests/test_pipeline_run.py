@@ -246,6 +246,33 @@ def test_engine_option_changes_the_training_cases_not_the_rig(tmp_path):
             == [c.case_id for c in calibration_cases(moved, block)])
 
 
+def test_training_cycles_change_the_training_cases_not_the_rig(tmp_path):
+    from pistonslap.config import ConfigError
+    from pistonslap.pipeline import calibration_cases, resolve_block, rig_cases, training_cases
+    block = resolve_block("3sfe_sweep", tmp_path)
+    base = tiny()
+    longer = RunConfig(**{**base.__dict__, "training_cycles": 8})
+    _, t0 = training_cases(base, block)
+    _, t1 = training_cases(longer, block)
+    assert {c.content["simulation"]["cycles"] for c in t0} == {base.cycles}
+    assert {c.content["simulation"]["cycles"] for c in t1} == {8}
+    # the same cases as recording 8 cycles everywhere: a cache made either way is reused
+    _, t8 = training_cases(RunConfig(**{**base.__dict__, "cycles": 8}), block)
+    assert [c.case_id for c in t1] == [c.case_id for c in t8]
+    assert [c.case_id for c in rig_cases(base, block)] == [c.case_id for c in rig_cases(longer, block)]
+    assert ([c.case_id for c in calibration_cases(base, block)]
+            == [c.case_id for c in calibration_cases(longer, block)])
+    with pytest.raises(ConfigError, match="training_cycles"):
+        RunConfig(training_cycles=2)
+
+
+def test_run_cli_rejects_too_few_training_cycles(tmp_path, capsys):
+    assert main(["run", "--work", str(tmp_path / "w"), "--training-cycles", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "training_cycles" in err and "3" in err
+    assert not (tmp_path / "w").exists()
+
+
 def test_run_cli_rejects_a_missing_engine(tmp_path, capsys):
     assert main(["run", "--work", str(tmp_path / "w"), "--engine", str(tmp_path / "none.yaml")]) == 2
     err = capsys.readouterr().err
