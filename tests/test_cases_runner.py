@@ -234,3 +234,39 @@ def test_a_worker_that_dies_is_replaced_and_its_case_rerun(tmp_path):
     assert killed, "no worker process seen"
     assert (s.done, s.failed) == (1, 0), s.failures
     assert s.worker_crashes == 1              # it was the crash path that ran it again
+
+
+def test_after_one_crash_the_rest_run_in_a_full_pool_again(monkeypatch):
+    # the pool-level policy, with the pool replaced by a script of what each round does
+    from pistonslap.cases import runner
+    calls, results = [], []
+
+    def fake_pool(cases, workers, on_result):
+        calls.append(([c.case_id for c in cases], workers))
+        if len(calls) == 1:           # the first pool breaks with 3 cases unfinished
+            for c in cases[:2]:
+                on_result(c.case_id, "done", "", 1.0)
+            return cases[2:]
+        if any(c.case_id == "bad" for c in cases) and len(cases) == 1:
+            return list(cases)        # this one kills its worker even alone
+        out = []
+        for c in cases:
+            if c.case_id == "bad":
+                out.append(c)
+            else:
+                on_result(c.case_id, "done", "", 1.0)
+        return out
+
+    class C:
+        def __init__(self, i):
+            self.case_id = i
+    monkeypatch.setattr(runner, "_run_pool", fake_pool)
+    todo = [C(i) for i in ("a", "b", "c", "bad", "d")]
+    n = runner._run_local(todo, 2, lambda *r: results.append(r))
+    # round 2 reruns the unfinished cases with both workers (not one by one); it finishes
+    # all but "bad", round 3 finishes nothing, so "bad" runs alone and is charged
+    assert calls[1] == (["c", "bad", "d"], 2)
+    assert calls[2] == (["bad"], 1) and calls[3] == (["bad"], 1)
+    assert sorted(r[0] for r in results if r[1] == "done") == ["a", "b", "c", "d"]
+    assert [r[0] for r in results if r[1] == "failed"] == ["bad"]
+    assert n == 4

@@ -132,7 +132,8 @@ class RunSummary:
     failed: int = 0
     elapsed_s: float = 0.0
     failures: dict[str, str] = field(default_factory=dict)
-    #: cases whose worker process died under them (re-run alone; local back end)
+    #: times a worker process died under a case (its pool's unfinished cases ran again;
+    #: local back end)
     worker_crashes: int = 0
 
     @property
@@ -204,16 +205,34 @@ def run_cases(cases: list[Case], store: CaseStore, *, backend: str = "local",
 
 
 def _run_local(todo: list[Case], workers: int, on_result: Callable) -> int:
-    """Process pool; if a worker process dies (a crash, not an exception), every
-    unfinished case of that pool is run again alone in a fresh one-worker pool,
-    so the crash is charged to the case that caused it."""
-    crashed = _run_pool(todo, min(workers, len(todo)), on_result)
-    for c in crashed:
-        again = _run_pool([c], 1, on_result)
-        if again:
+    """Process pool; returns how many times a worker process died under a case.
+
+    A dying worker (a crash, not an exception) breaks the whole pool. The
+    unfinished cases then run again in a fresh pool of the same size, as long
+    as each round finishes some case: a crash from outside the case (memory
+    pressure, a killed process) costs one round, not the parallelism for the
+    rest of the sweep (one crash in a 100-case sweep had left 22 cases to run
+    one by one). A round that finishes nothing, or a one-worker pool that
+    breaks, hands the rest to one-worker pools one case each, so a case that
+    crashes its worker every time is charged with it (failed) and no other.
+    """
+    pending, crashes = list(todo), 0
+    w = max(1, min(workers, len(pending)))
+    while pending:
+        crashed = _run_pool(pending, min(w, len(pending)), on_result)
+        if not crashed:
+            return crashes
+        crashes += 1
+        isolate = w == 1 or len(crashed) == len(pending)
+        pending = crashed
+        if isolate:
+            break
+    for c in pending:
+        if _run_pool([c], 1, on_result):
+            crashes += 1
             on_result(c.case_id, "failed", "the worker process died while running this case "
                       "(a crash in the solver?)", 0.0)
-    return len(crashed)
+    return crashes
 
 
 def _run_pool(cases: list[Case], workers: int, on_result: Callable) -> list[Case]:
