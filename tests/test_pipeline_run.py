@@ -310,3 +310,21 @@ def test_model_update_trains_on_the_engine_it_returns(tmp_path, monkeypatch):
                        for f in rig)    # the rig keeps its own engine
     assert res["model_update"]["engine"] == str(path)
     assert any("Model update" in n and "pin_offset" in n for n in res["notes"])
+
+
+def test_severity_repeatability_is_the_spread_of_repeated_tests():
+    from pistonslap.report.scoring import severity_repeatability
+    truths = [_truth(3, 1), _truth(3, 1), _truth(6, 1), _truth(6, 1), _truth(6, 2), _truth(1, None)]
+    sev = [0.45, 0.55, 1.0, 1.2, 0.9, 0.1]
+    sp = [2000.0] * 6
+    q = [80.0] * 6
+    rep = severity_repeatability(sev, truths, sp, q)
+    # two repeated tests (3x c1, 6x c1); c2 6x and the normal case have no repeat
+    assert (rep["groups"], rep["recordings"]) == (2, 4)
+    sd = np.sqrt(((0.05 ** 2) * 2 + (0.1 ** 2) * 2) / 2)
+    assert rep["std_per_recording"] == pytest.approx(sd)
+    assert rep["fitness_floor"] == pytest.approx(np.sqrt(2 / np.pi) * sd)
+    # another operating point is another test, not a repeat
+    assert severity_repeatability(sev, truths, sp, [80.0, 50.0, 80.0, 50.0, 80.0, 80.0]) is None
+    s = score([_diag(0.9, 1, t["cylinder"] or 1, v) for t, v in zip(truths, sev)], truths)
+    assert "repeat recordings alone" in s["targets"]["severity_trained"]["detail"]

@@ -7,6 +7,8 @@ side-by-side tables.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: The seed's results (section 5), quoted for comparison.
@@ -42,6 +44,31 @@ def truth_of(path) -> dict:
     return {"clearance_factors": f, "misfire": mis, "fault_state": str(labels.get("fault_state", "")),
             "slap": bool(slap), "cylinder": slap[0] if slap else None,
             "clearance_ratio": max(f) if slap else 1.0}
+
+
+def severity_repeatability(severity, truths, speed_rpm, load_Nm) -> dict | None:
+    """How far apart MLP2 rates recordings of the same slap state at the same point.
+
+    Recordings whose ``/truth`` has the same clearance factors and misfire, at
+    the same speed and load, are repeats of one test; the pooled within-group
+    standard deviation of their severity ``s`` is the rating's run-to-run
+    spread, and ``sqrt(2/pi) s`` the Eq. (6) (a mean absolute error) that
+    spread alone gives, however good the model: a floor for the severity
+    target on these recordings. None without repeats.
+    """
+    groups: dict = {}
+    for v, t, sp, q in zip(severity, truths, speed_rpm, load_Nm):
+        if t["slap"] and np.isfinite(v):
+            key = (tuple(t["clearance_factors"]), tuple(t["misfire"]), round(float(sp)), round(float(q)))
+            groups.setdefault(key, []).append(float(v))
+    reps = [np.asarray(g) for g in groups.values() if len(g) > 1]
+    if not reps:
+        return None
+    ss = sum(float(np.sum((g - g.mean()) ** 2)) for g in reps)
+    dof = sum(g.size - 1 for g in reps)
+    sd = math.sqrt(ss / dof)
+    return {"groups": len(reps), "recordings": int(sum(g.size for g in reps)),
+            "std_per_recording": sd, "fitness_floor": math.sqrt(2.0 / math.pi) * sd}
 
 
 def _confusion(true, pred, labels):
@@ -113,7 +140,9 @@ def score(diagnosis: list[dict], truths: list[dict]) -> dict:
     sevd = {"n_trained_levels": int(trained.sum()),
             "fitness_trained_levels": fitness(sev[trained], target[trained]) if trained.any() else None,
             "fitness_seed_design": fitness(sev[seed_design], target[seed_design]) if seed_design.any() else None,
-            "by_ratio": {}}
+            "by_ratio": {},
+            "repeatability": severity_repeatability(sev, truths, [d["speed_rpm"] for d in diagnosis],
+                                                    [d["load_Nm"] for d in diagnosis])}
     for r in sorted(set(ratio[s].tolist())):
         m = s & (ratio == r)
         sevd["by_ratio"][f"{r:g}"] = {"n": int(m.sum()), "target": float(severity_from_clearance_ratio(r)),
@@ -139,6 +168,11 @@ def score(diagnosis: list[dict], truths: list[dict]) -> dict:
         "met": bool(ft is not None and ft <= SEVERITY_FITNESS_TARGET),
         "detail": (f"Eq. (6) = {ft:.4g} on {int(trained.sum())} 3x/6x cases (target <= "
                    f"{SEVERITY_FITNESS_TARGET})" if ft is not None else "no 3x/6x slap cases")}
+    rep = sevd["repeatability"]
+    if rep is not None and ft is not None:
+        targets["severity_trained"]["detail"] += (
+            f"; repeat recordings alone put it at ~{rep['fitness_floor']:.3g} (MLP2's spread over "
+            f"{rep['groups']} repeated tests, {rep['std_per_recording']:.3g} per recording)")
     if extra.any():
         worst = float(np.nanmax(np.abs(rel[extra])))
         parts = ", ".join(f"{r}x: mean ratio {v['ratio_mean']:.2f}, worst error "
