@@ -79,7 +79,8 @@ class RunConfig:
     cycles: int = 4
     #: engine cycles recorded per *training* case; None = ``cycles``. The simulated slap is
     #: not periodic (the envelope RMS of two two-cycle blocks of one 4-cycle 6x simulation
-    #: differ by 10-38 %): more cycles average the training targets steadier
+    #: differ by 10-38 %): more cycles average the training targets steadier (measured at 8:
+    #: steadier in simulation, not nearer the rig's ratings; README)
     training_cycles: int | None = None
     warmup_cycles: int = 1
     speeds_rpm: tuple | None = None
