@@ -270,3 +270,29 @@ def test_after_one_crash_the_rest_run_in_a_full_pool_again(monkeypatch):
     assert sorted(r[0] for r in results if r[1] == "done") == ["a", "b", "c", "d"]
     assert [r[0] for r in results if r[1] == "failed"] == ["bad"]
     assert n == 4
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to see the worker processes")
+def test_workers_are_replaced_after_their_share_of_cases(tmp_path, monkeypatch):
+    # simulations leave memory a worker cannot free: each worker runs WORKER_MAX_CASES cases,
+    # then a fresh process takes over (and the sweep still finishes every case)
+    import threading
+    from pistonslap.cases import runner
+    monkeypatch.setattr(runner, "WORKER_MAX_CASES", 1)
+    study = load_study(_study(tmp_path, OK_STATES[:3]))
+    earlier = set(_spawn_workers_of(os.getpid()))
+    seen, stop = set(), threading.Event()
+
+    def watch():
+        while not stop.is_set():
+            seen.update(set(_spawn_workers_of(os.getpid())) - earlier)
+            time.sleep(0.02)
+    th = threading.Thread(target=watch)
+    th.start()
+    try:
+        s = run_cases(expand_study(study), CaseStore(tmp_path / "st"), workers=1, progress=False)
+    finally:
+        stop.set()
+        th.join()
+    assert (s.done, s.failed, s.worker_crashes) == (3, 0, 0), s.failures
+    assert len(seen) >= 3          # one worker process per case with one case each

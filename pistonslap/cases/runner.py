@@ -30,6 +30,12 @@ from .store import CaseStore
 from .study import Case, canonical_json
 
 BACKENDS = ("local", "dask", "local-cluster")
+#: cases a local worker process runs before a fresh one replaces it. A simulation leaves
+#: memory behind that Python's gc cannot free (measured: +0.18 GB resident per 4-cycle
+#: case at 2000 rpm, after gc.collect()); two workers that ran ~40 8-cycle cases each held
+#: 12 GB apiece and the kernel killed one. A new worker costs a few seconds of imports
+#: against ~35 s per case.
+WORKER_MAX_CASES = 4
 
 # per-process cache of built blocks (a flexible block costs seconds to build)
 _BLOCKS: dict[str, object] = {}
@@ -241,7 +247,7 @@ def _run_pool(cases: list[Case], workers: int, on_result: Callable) -> list[Case
     from concurrent.futures.process import BrokenProcessPool
     # spawn: workers start clean (no forked solver state), as Dask's workers do
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                               initializer=_worker_init)
+                               initializer=_worker_init, max_tasks_per_child=WORKER_MAX_CASES)
     futs = {pool.submit(_run_case_safe, c.case_id, c.content, c.labels): c for c in cases}
     crashed = []
     try:
