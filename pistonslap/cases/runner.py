@@ -30,12 +30,11 @@ from .store import CaseStore
 from .study import Case, canonical_json
 
 BACKENDS = ("local", "dask", "local-cluster")
-#: cases a local worker process runs before a fresh one replaces it. A simulation leaves
-#: memory behind that Python's gc cannot free (measured: +0.18 GB resident per 4-cycle
-#: case at 2000 rpm, after gc.collect()); two workers that ran ~40 8-cycle cases each held
-#: 12 GB apiece and the kernel killed one. A new worker costs a few seconds of imports
-#: against ~35 s per case.
-WORKER_MAX_CASES = 4
+#: cases a local worker process runs before a fresh one replaces it: a bound on whatever a
+#: long-lived worker accumulates (its per-process block cache; before
+#: ``CrankTrainModel.close`` every simulation stayed in memory, +0.18 GB per case, and two
+#: workers of a 100-case sweep reached 12 GB each). A new worker costs a few seconds.
+WORKER_MAX_CASES = 20
 
 # per-process cache of built blocks (a flexible block costs seconds to build)
 _BLOCKS: dict[str, object] = {}

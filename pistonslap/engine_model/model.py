@@ -414,6 +414,21 @@ class CrankTrainModel:
         return "EigenDense" if flexible else "EXUdense"
 
     # -- running --------------------------------------------------------------
+    def close(self) -> None:
+        """Free the Exudyn system (call when its results are collected).
+
+        The system holds Python user functions bound to this model, and the
+        model holds the system: a cycle through C++ that Python's garbage
+        collector cannot see, so without this every simulation stayed in
+        memory with its stored solver and sensor data (measured: +14 MB per
+        3-cycle rigid-block run, +0.18 GB per 4-cycle flexible-block case).
+        """
+        if getattr(self, "SC", None) is not None:
+            self.mbs.Reset()
+            self.SC.Reset()
+        self.mbs = self.SC = None
+        self._keep = []
+
     def run(self, end_time_s: float, accel_period_s: float | None = None, progress=None) -> RawResult:
         """Integrate from t = 0 (cylinder-1 firing TDC) to ``end_time_s``."""
         exu, mbs, h = self._exu, self.mbs, self.step_s

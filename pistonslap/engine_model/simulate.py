@@ -111,9 +111,12 @@ def simulate(engine, speed_rpm: float, load_Nm: float, *, cycles: int = 4, warmu
     driven = model.speed_mode == "driven"
     # a driven crank's speed fluctuates: run a little longer and cut by crank angle
     t_end = n_total * t_cycle * (1.03 if driven else 1.0)
-    raw = model.run(t_end, accel_period_s=1.0 / fs, progress=progress)
-    return _to_recording(engine, raw, trace, model, speed_rpm, load_Nm, fs, q, warmup_cycles, cycles,
-                         misfire, seed, outputs, opts)
+    try:
+        raw = model.run(t_end, accel_period_s=1.0 / fs, progress=progress)
+        return _to_recording(engine, raw, trace, model, speed_rpm, load_Nm, fs, q, warmup_cycles, cycles,
+                             misfire, seed, outputs, opts)
+    finally:
+        model.close()
 
 
 def _to_recording(engine, raw: RawResult, trace, model, speed_rpm, load_Nm, fs, q, warmup, cycles,
