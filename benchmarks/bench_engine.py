@@ -30,6 +30,7 @@ T_CYCLE = 120.0 / RPM
 def one(engine, trace, step, **opts):
     model = CrankTrainModel(engine, RPM, LOAD, trace, step_s=step, options=ModelOptions(**opts))
     r = model.run(T_CYCLE)
+    model.close()
     st = r.solver_stats
     return r.wall_s, st.get("cpu_s", float("nan")), st["newton_iterations"] / max(st["steps"], 1), \
         st["jacobian_updates"]

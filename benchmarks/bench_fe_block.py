@@ -80,6 +80,7 @@ def formulation_variants(engine, block_name, fraction=0.05):
             m = CrankTrainModel(engine, 2000.0, 80.0, trace, block=block, step_s=default_step_s(25600.0),
                                 options=ModelOptions(skirt_elements=skirt))
             raw = m.run(0.06 * fraction, accel_period_s=1 / 25600.0)
+            m.close()
             st = raw.solver_stats or {}
             # wall is inflated on a shared machine; process CPU time is the one-core cost
             return (f"wall {raw.wall_s / fraction:6.2f}  cpu {st.get('cpu_s', float('nan')) / fraction:6.2f}  "

@@ -130,7 +130,9 @@ def two_way_costs(engine, block, fraction):
                                 options=ModelOptions(linear_solver=solver))
             c0 = time.process_time()
             raw = m.run(0.06 * fraction, accel_period_s=1 / 25600.0)
-            return raw, time.process_time() - c0
+            cpu = time.process_time() - c0
+            m.close()
+            return raw, cpu
         (raw, cpu), split = _solve_with_timers(go)
         st = raw.solver_stats or {}
         parts = ", ".join(f"{k} {v:.0f}%" for k, v in split.items())
