@@ -878,6 +878,7 @@ def register(subparsers) -> None:
                                     "updated_engine.yaml of `pistonslap explain`; default: the study's)")
     p.add_argument("--update-model", action="store_true",
                    help="first run `explain` on the calibration recordings and train on the engine it "
-                        "returns (adds an explain run and a new training study: 74 min cold measured on 2 cores)")
+                        "returns (adds an explain run and a new training study; the whole run took 74 min "
+                        "cold on 2 cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
