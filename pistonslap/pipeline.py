@@ -98,6 +98,11 @@ class RunConfig:
     n_phase: int = 4                #: phase features for the PNN (seed: 4)
     ga_generations: int = 30
     ga_population: int = 24
+    #: MLP1 as a bagged ensemble of this many members, member i trained on its own variation
+    #: draw (seed + i) with its own GA selection and hidden size; 1 = the seed's single MLP1.
+    #: Ten seeds of one MLP1 gave 2-5 false alarms of 21 on the rig (mean 3.1, same
+    #: simulations); their ten-member average 2 (README)
+    detectors: int = 10
     cv: int = 5
     hidden_sizes: tuple = (5, 10, 20, 30)
     #: MLP2 candidates; small sizes too, since with ``severity_inputs="envelope_rms"`` it has one input
@@ -136,6 +141,7 @@ class RunConfig:
         check_range("calibration_repeats", self.calibration_repeats, 2, 100)
         check_range("cv", self.cv, 2, 20)
         check_range("k_amplitude", self.k_amplitude, 1, self.n_harmonics - 1)
+        check_range("detectors", self.detectors, 1, 100)
         check_range("n_phase", self.n_phase, 1, 10)
         check_choice("severity_inputs", self.severity_inputs, ("envelope_rms", "harmonics"))
         check_choice("phase_reference", self.phase_reference, ("normal", "none"))
@@ -473,9 +479,34 @@ def severity_size_choice(cv_best, candidates, *, cases_held_out: bool):
 
 
 def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
-    """Feature selection, hidden sizes, fit; returns (pipeline, info dict)."""
-    from .classifiers import (PNN, DetectionMLP, DiagnosisPipeline, SeverityMLP, build_seed_design,
-                              envelope_rms, fitness, severity_from_clearance_ratio)
+    """Feature selection, hidden sizes, fit; returns (pipeline, info dict).
+
+    The L-BFGS fits that stop at ``max_iter`` (inside the GA's and the hidden-size
+    cross-validation, mostly) are counted into ``info["fits_at_max_iter"]`` and said once,
+    instead of one scikit-learn warning each; other warnings pass through.
+    """
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        pipe, info = _train(cfg, train_rows, calib_rows, out_dir, n_variations)
+    n = 0
+    for w in caught:
+        if issubclass(w.category, ConvergenceWarning):
+            n += 1
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if n:
+        _say(f"{n} network fits (GA and CV candidates included) stopped at their iteration limit")
+    info["fits_at_max_iter"] = n
+    write_json(out_dir / "train.json", info)
+    return pipe, info
+
+
+def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
+    from .classifiers import (PNN, DetectionEnsemble, DetectionMLP, DiagnosisPipeline, SeverityMLP,
+                              build_seed_design, envelope_rms, fitness, severity_from_clearance_ratio)
     from .classifiers.diagnosis import (excess_log_amplitudes, excess_phases, normal_amplitudes,
                                         normal_baseline)
     from .signal import feature_variation_std, select_amplitude_features, select_phase_features
@@ -491,11 +522,6 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     rel_std = np.sqrt(2.0) * amp_cv
     n_slap = int(np.sum(base.y_slap == 1)) * n_variations
     n_norm = int(np.sum(base.y_slap == 0)) * n_variations
-    design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=cfg.seed)
-    slap = design.y_slap == 1
-    _say(f"training set: {int(slap.sum())} slap + {int((~slap).sum())} normal varied rows "
-         f"({len(base)} simulated cases x {n_variations}); variation from {len(calib_rows)} "
-         f"calibration recordings, median amplitude CV {np.median(amp_cv):.3f}")
     # the simulated healthy engine (no slap, no misfire): the model's normal baseline, the
     # reference of the PNN's phases and of the level (against the calibration recordings)
     hidx = np.array([i for i, r in enumerate(train_rows) if not r["params"].get("slap_cylinders")
@@ -503,21 +529,43 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     if hidx.size == 0:  # baseline: healthy cases, else every normal-clearance case
         hidx = np.flatnonzero(base.y_slap == 0)
     amp_ref = cfg.amplitude_reference if hidx.size else "none"
-    det_X = design.amplitudes
     # the baseline is the model's own healthy engine: the clean simulations, not the mean of
     # their perturbed copies (the copies train robustness; their mean is not the model)
     baseline_data = (base.amplitudes[hidx], base.phases_deg[hidx], base.speed_rpm[hidx], base.load_Nm[hidx])
-    if amp_ref == "normal":  # MLP1's inputs, as DiagnosisPipeline makes them
-        apts, aB = normal_amplitudes(base.amplitudes[hidx], base.speed_rpm[hidx], base.load_Nm[hidx])
-        det_X = excess_log_amplitudes(design.amplitudes, design.speed_rpm, design.load_Nm, apts, aB)
+    apts_aB = (normal_amplitudes(base.amplitudes[hidx], base.speed_rpm[hidx], base.load_Nm[hidx])
+               if amp_ref == "normal" else None)
     timings["design_s"] = time.perf_counter() - t
 
+    members = []
+    for m in range(cfg.detectors):
+        t = time.perf_counter()
+        seed = cfg.seed + m
+        design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=seed)
+        if m == 0:
+            _say(f"training set: {int(np.sum(design.y_slap == 1))} slap + "
+                 f"{int(np.sum(design.y_slap == 0))} normal varied rows ({len(base)} simulated cases "
+                 f"x {n_variations}); variation from {len(calib_rows)} calibration recordings, median "
+                 f"amplitude CV {np.median(amp_cv):.3f}")
+        det_X = design.amplitudes
+        if apts_aB is not None:  # MLP1's inputs, as DiagnosisPipeline makes them
+            det_X = excess_log_amplitudes(design.amplitudes, design.speed_rpm, design.load_Nm, *apts_aB)
+        who = f"MLP1 {m + 1}/{cfg.detectors}: " if cfg.detectors > 1 else ""
+        _say(f"{who}GA amplitude selection (k={cfg.k_amplitude}, inside {cfg.cv} CV folds) ...")
+        sel = select_amplitude_features(det_X, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv, seed=seed,
+                                        generations=cfg.ga_generations, population=cfg.ga_population)
+        t_sel = time.perf_counter() - t
+        tab = _select(DetectionMLP(), det_X[:, sel.selected], design.y_slap, cfg.hidden_sizes,
+                      cv=cfg.cv, seed=seed, groups=design.case_id)
+        members.append({"seed": seed, "design": design, "selection": sel, "table": tab,
+                        "harmonics": tuple(int(i) + 1 for i in sel.selected),
+                        "selection_s": t_sel, "hidden_size_s": time.perf_counter() - t - t_sel})
+    design, amp_sel, det_tab = members[0]["design"], members[0]["selection"], members[0]["table"]
+    slap = design.y_slap == 1
+    # the detector reads the union of the members' harmonics (member 0's first)
+    amp_h = tuple(dict.fromkeys(h for mb in members for h in mb["harmonics"]))
+    timings["selection_s"] = sum(mb["selection_s"] for mb in members)
+    timings["detector_hidden_size_s"] = sum(mb["hidden_size_s"] for mb in members)
     t = time.perf_counter()
-    _say(f"GA amplitude selection (k={cfg.k_amplitude}, inside {cfg.cv} CV folds) ...")
-    amp_sel = select_amplitude_features(det_X, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv,
-                                        seed=cfg.seed, generations=cfg.ga_generations,
-                                        population=cfg.ga_population)
-    amp_h = tuple(int(i) + 1 for i in amp_sel.selected)
     bslap = base.y_slap == 1
     phase_ref = cfg.phase_reference if hidx.size else "none"
     base_ph = base.phases_deg
@@ -528,13 +576,11 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     ph_sel = select_phase_features(base_ph[bslap], labels=base.cylinder[bslap], max_harmonic=10)
     ph_h = choose_phase_harmonics(ph_sel, cfg.n_phase)
     _say(f"amplitude harmonics {list(amp_h)}; phase harmonics {list(ph_h)}")
-    timings["selection_s"] = time.perf_counter() - t
+    timings["selection_s"] += time.perf_counter() - t
 
     t = time.perf_counter()
-    ai, pi = np.array(amp_h) - 1, np.array(ph_h) - 1
+    ai, pi = np.array(members[0]["harmonics"]) - 1, np.array(ph_h) - 1
     _say("hidden-layer sizes / PNN spread by cross-validated Eq. (6) ...")
-    det_tab = _select(DetectionMLP(), det_X[:, ai], design.y_slap, cfg.hidden_sizes,
-                      cv=cfg.cv, seed=cfg.seed, groups=design.case_id)
     ncyl = np.unique(design.cylinder[slap]).size
     pnn_tab = None
     if ncyl > 1:
@@ -568,18 +614,31 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
                                          cases_held_out=sev_groups is not None)
     sev_note += why
     timings["hidden_size_s"] = time.perf_counter() - t
-    _say(f"chosen: MLP1 {det_tab.best} hidden, PNN spread "
+    det_best = [mb["table"].best for mb in members]
+    _say(f"chosen: MLP1 {det_best[0] if len(det_best) == 1 else det_best} hidden, PNN spread "
          f"{pnn_tab.best if pnn_tab else PNN().spread}, MLP2 {sev_best} hidden")
 
     t = time.perf_counter()
+    detector, det_rows = DetectionMLP(hidden_layer_sizes=det_tab.best), None
+    if len(members) > 1:
+        col = {h: j for j, h in enumerate(amp_h)}
+        detector = DetectionEnsemble(feature_sets=[[col[h] for h in mb["harmonics"]] for mb in members],
+                                     hidden_layer_sizes=det_best)
+        ds = [mb["design"] for mb in members]
+        det_rows = (np.vstack([d.amplitudes for d in ds]), np.concatenate([d.y_slap for d in ds]),
+                    np.concatenate([d.speed_rpm for d in ds]), np.concatenate([d.load_Nm for d in ds]),
+                    np.concatenate([np.full(len(d), i) for i, d in enumerate(ds)]))
     pipe = DiagnosisPipeline(
-        detector=DetectionMLP(hidden_layer_sizes=det_tab.best),
+        detector=detector,
         locator=PNN(spread=pnn_tab.best) if pnn_tab else PNN(),
         rater=sev_template.set_params(hidden_layer_sizes=sev_best),
         amplitude_harmonics=amp_h, phase_harmonics=ph_h, signal_settings=signal_settings(cfg),
+        # MLP2 on harmonics reads member 0's (its CV above); the union is the ensemble's
+        severity_harmonics=(members[0]["harmonics"] if len(members) > 1
+                            and cfg.severity_inputs == "harmonics" else None),
         severity_inputs=cfg.severity_inputs, phase_reference=phase_ref, amplitude_reference=amp_ref,
         severity_floor=severity_from_clearance_ratio(1.0),
-    ).fit(**design.fit_kwargs(), baseline_data=baseline_data)
+    ).fit(**design.fit_kwargs(), baseline_data=baseline_data, detector_rows=det_rows)
     timings["fit_s"] = time.perf_counter() - t
     flat = uninformative_raters(pipe.rater_)
     for speed, cyl in flat:
@@ -614,12 +673,16 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
                       "rel_std_complex": rel_std},
         "amplitude_selection": amp_sel.to_dict(), "phase_selection": ph_sel.to_dict(),
         "amplitude_harmonics": list(amp_h), "phase_harmonics": list(ph_h),
+        "detector_members": [{"seed": mb["seed"], "amplitude_harmonics": list(mb["harmonics"]),
+                              "hidden": mb["table"].best, "cv_fitness": float(mb["table"].mean.min())}
+                             for mb in members],
         "severity_inputs": cfg.severity_inputs, "phase_reference": phase_ref,
         "amplitude_reference": amp_ref,
         "severity_uninformative": [{"speed_rpm": sp, "cylinder": c} for sp, c in flat],
         "level_reference": {"on": cfg.level_reference != "none", "mode": cfg.level_reference,
                             "gain": gain, "per_harmonic": table is not None, "points": gain_points},
-        "hidden_size": {"detector": det_tab.rows(), "detector_best": det_tab.best,
+        "hidden_size": {"detector": det_tab.rows(),
+                        "detector_best": det_best[0] if len(det_best) == 1 else det_best,
                         "pnn_spread": pnn_tab.rows() if pnn_tab else [],
                         "pnn_spread_best": pnn_tab.best if pnn_tab else PNN().spread,
                         "severity": sev_tab.rows(), "severity_best": sev_best,
@@ -627,7 +690,6 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
         "training_fit": train_fit, "timings_s": timings,
     }
     pipe.save(out_dir / "model")
-    write_json(out_dir / "train.json", info)
     return pipe, info
 
 
@@ -840,6 +902,8 @@ def _run(args) -> int:
         over["cycles"] = args.cycles
     if args.training_cycles is not None:
         over["training_cycles"] = args.training_cycles
+    if args.detectors is not None:
+        over["detectors"] = args.detectors
     if args.block is not None:
         over["block"] = args.block
     if args.engine is not None:
@@ -873,6 +937,9 @@ def register(subparsers) -> None:
     p.add_argument("--cycles", type=int, help="engine cycles recorded per case (default 4, at least 4)")
     p.add_argument("--training-cycles", type=int, metavar="N",
                    help="engine cycles recorded per training case (default: as --cycles)")
+    p.add_argument("--detectors", type=int, metavar="N",
+                   help="MLP1 members, each on its own variation draw and GA selection, outputs "
+                        "averaged (default 10; 1 = the seed's single MLP1)")
     p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_sweep)")
     p.add_argument("--engine", help="engine YAML the training study simulates (e.g. the "
                                     "updated_engine.yaml of `pistonslap explain`; default: the study's)")

@@ -103,7 +103,14 @@ def test_results_and_report(job):
     assert det["confusion"][0][0] + det["confusion"][0][1] == 3
     assert all(0.0 <= c["p_slap"] <= 1.0 for c in rj["cases"])
     assert rj["training"]["n_rows"] == {"slap": 32, "normal": 12}
-    assert len(rj["training"]["amplitude_harmonics"]) == 10
+    # MLP1 = 10 members, each with its own 10 GA-selected harmonics (seeds 0..9); the
+    # detector reads their union, member 0's first
+    ms = rj["training"]["detector_members"]
+    assert [m["seed"] for m in ms] == list(range(10))
+    assert all(len(m["amplitude_harmonics"]) == 10 for m in ms)
+    union = list(dict.fromkeys(h for m in ms for h in m["amplitude_harmonics"]))
+    assert rj["training"]["amplitude_harmonics"] == union and len(union) > 10
+    assert union[:10] == ms[0]["amplitude_harmonics"]
     assert len(rj["training"]["phase_harmonics"]) == 4
     assert rj["variation"]["n_calibration"] == 3
     # level reference from the calibration recordings (same synthetic engine: gain near 1),

@@ -1,7 +1,9 @@
 """pistonslap.classifiers: the seed's three-stage diagnosis, scikit-learn style.
 
 Stages (seed section 5)
-    :class:`DetectionMLP` -- stage 1, slap or normal from amplitude features.
+    :class:`DetectionMLP` -- stage 1, slap or normal from amplitude features;
+    :class:`DetectionEnsemble` -- the mean of several, each on its own rows
+    and features (bagging).
     :class:`PNN` -- stage 2, which cylinder, from phase features (Specht's
     class-averaged rule or MATLAB newpnn's summed rule).
     :class:`SeverityMLP` -- stage 3, one linear-output MLP per speed; severity
@@ -26,6 +28,7 @@ Training sets
 """
 from .design import FeatureSet, build_seed_design, labels_from_clearance_factors, vary_features
 from .detection import DetectionMLP
+from .ensemble import DetectionEnsemble
 from .diagnosis import (SEED_AMPLITUDE_HARMONICS, SEED_PHASE_HARMONICS, DiagnosisPipeline,
                         ModelError)
 from .fitness import fitness
@@ -37,7 +40,7 @@ from .severity import (SEVERITY_TO_CLEARANCE, SeverityMLP, clearance_ratio_from_
                        envelope_rms, severity_from_clearance_ratio)
 
 __all__ = [
-    "DetectionMLP", "PNN", "embed_phases", "SeverityMLP", "SEVERITY_TO_CLEARANCE",
+    "DetectionMLP", "DetectionEnsemble", "PNN", "embed_phases", "SeverityMLP", "SEVERITY_TO_CLEARANCE",
     "clearance_ratio_from_severity", "severity_from_clearance_ratio", "envelope_rms",
     "reference_gain",
     "reference_harmonic_gains",

@@ -38,6 +38,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..config import PistonslapError
 from .detection import DetectionMLP
+from .ensemble import DetectionEnsemble
 from .pnn import PNN
 from .reference import check_reference_gains, reference_gain, reference_harmonic_gains
 from .severity import SeverityMLP, clearance_ratio_from_severity, envelope_rms
@@ -49,7 +50,8 @@ SEED_PHASE_HARMONICS = (2, 3, 5, 7)
 
 MODEL_FORMAT = "pistonslap.diagnosis"
 MODEL_VERSION = 1
-_STAGE_CLASSES = {"DetectionMLP": DetectionMLP, "PNN": PNN, "SeverityMLP": SeverityMLP}
+_STAGE_CLASSES = {"DetectionMLP": DetectionMLP, "DetectionEnsemble": DetectionEnsemble, "PNN": PNN,
+                  "SeverityMLP": SeverityMLP}
 _STAGES = ("detector", "locator", "rater")
 #: What the severity MLPs read: the selected harmonic amplitudes (the seed) or
 #: one robust level, the envelope's harmonic RMS (:func:`envelope_rms`).
@@ -187,8 +189,10 @@ class DiagnosisPipeline(BaseEstimator):
 
     Parameters
     ----------
-    detector : DetectionMLP, optional
+    detector : DetectionMLP or DetectionEnsemble, optional
         Template of stage 1 (default ``DetectionMLP()``); cloned by ``fit``.
+        A :class:`DetectionEnsemble`'s ``feature_sets`` index the columns of
+        ``amplitude_harmonics``.
     locator : PNN, optional
         Template of stage 2 (default ``PNN()``).
     rater : SeverityMLP, optional
@@ -382,7 +386,7 @@ class DiagnosisPipeline(BaseEstimator):
 
     # ----------------------------------------------------------------- fit
     def fit(self, amplitudes, phases_deg, y_slap, y_cylinder, y_severity, speed_rpm, load_Nm,
-            baseline_rows=None, baseline_data=None):
+            baseline_rows=None, baseline_data=None, detector_rows=None):
         """Train the three stages.
 
         Stage 1 trains on every row; stages 2 and 3 on the slap rows only
@@ -409,6 +413,12 @@ class DiagnosisPipeline(BaseEstimator):
             make the baseline from instead (e.g. the clean simulations of the
             healthy engine, when the training rows are perturbed copies);
             overrides ``baseline_rows``.
+        detector_rows : tuple, optional
+            ``(amplitudes, y_slap, speed_rpm, load_Nm, member)`` of the rows
+            stage 1 trains on instead of the rows above (stages 2 and 3 keep
+            them): e.g. several variation draws of the same simulations, draw
+            ``member[j]`` (int, shape (m,)) for the :class:`DetectionEnsemble`
+            member that trains on row ``j``. Needs a DetectionEnsemble.
 
         Returns
         -------
@@ -434,9 +444,10 @@ class DiagnosisPipeline(BaseEstimator):
         self.detector_ = clone(self.detector) if self.detector is not None else DetectionMLP()
         self.locator_ = clone(self.locator) if self.locator is not None else PNN()
         self.rater_ = clone(self.rater) if self.rater is not None else SeverityMLP(by_cylinder=True)
-        for stage, cls in zip(_STAGES, (DetectionMLP, PNN, SeverityMLP)):
-            if type(getattr(self, stage + "_")) is not cls:
-                raise TypeError(f"{stage}: must be a {cls.__name__} (saving stores its arrays)")
+        for stage, classes in zip(_STAGES, ((DetectionMLP, DetectionEnsemble), (PNN,), (SeverityMLP,))):
+            if type(getattr(self, stage + "_")) not in classes:
+                raise TypeError(f"{stage}: must be a {' or a '.join(c.__name__ for c in classes)} "
+                                "(saving stores its arrays)")
         # the normal engine's mean harmonics: the reference of MLP1 (amplitude_reference) and
         # the PNN (phase_reference), and the level reference_gain_from compares recordings with
         b = (y_slap == 0) if baseline_rows is None else np.asarray(baseline_rows, dtype=bool).ravel()
@@ -453,13 +464,32 @@ class DiagnosisPipeline(BaseEstimator):
         elif b.any() or "normal" in (self.phase_reference, self.amplitude_reference):
             self._fit_baseline(A, P, speed, load, b)
         # training rows are simulation, on the model's scale: no reference gain in fit
-        self.detector_.fit(self._detector_inputs(A, speed, load, 1.0), y_slap)
+        if detector_rows is None:
+            self.detector_.fit(self._detector_inputs(A, speed, load, 1.0), y_slap)
+        else:
+            self._fit_detector_rows(detector_rows, A.shape[1])
         Ploc = self._locator_phases(A[s], P[s], speed[s], load[s], 1.0)
         self.locator_.fit(Ploc[:, ph], y_cyl[s].astype(int))
         self.rater_.fit(self._rater_inputs(A[s], sev), y_sev[s], speed_rpm=speed[s], load_Nm=load[s],
                         cylinder=y_cyl[s].astype(int))
         self.n_harmonics_ = int(A.shape[1])
         return self
+
+    def _fit_detector_rows(self, detector_rows, n_harmonics):
+        if not isinstance(self.detector_, DetectionEnsemble):
+            raise ValueError("detector_rows: allowed only with a DetectionEnsemble detector "
+                             f"(got a {type(self.detector_).__name__})")
+        if len(detector_rows) != 5:
+            raise ValueError(f"detector_rows: got {len(detector_rows)} items; allowed: (amplitudes, "
+                             "y_slap, speed_rpm, load_Nm, member)")
+        dA, dy, ds, dq, dm = detector_rows
+        dA, _, ds, dq = self._inputs(dA, dA, ds, dq, fitted=False)
+        if dA.shape[1] != n_harmonics:
+            raise ValueError(f"detector_rows: {dA.shape[1]} harmonics; allowed: {n_harmonics}")
+        dy = np.asarray(dy).astype(int).ravel()
+        if dy.size != dA.shape[0] or not np.isin(dy, (0, 1)).all():
+            raise ValueError("detector_rows: y_slap must be 0 or 1, one per row")
+        self.detector_.fit(self._detector_inputs(dA, ds, dq, 1.0), dy, member=dm)
 
     def reference_gain_from(self, amplitudes, speed_rpm, load_Nm):
         """The ``reference_gain`` for an engine, from normal recordings of it.

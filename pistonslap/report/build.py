@@ -182,7 +182,8 @@ def write_report(ctx: dict, out) -> dict:
                                         "phase_harmonics", "hidden_size", "training_fit", "timings_s",
                                         "amplitude_selection", "phase_selection")}
                      | {k: tr[k] for k in ("severity_inputs", "phase_reference", "level_reference",
-                                        "amplitude_reference", "severity_uninformative") if k in tr},
+                                        "amplitude_reference", "severity_uninformative",
+                                        "detector_members") if k in tr},
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
@@ -247,6 +248,17 @@ def _amplitude_note(tr) -> str:
                 "cannot tell the two apart (0.102 vs 0.109), the rig can (3 vs 11 false alarms on the "
                 "paper study); chosen on that principle after both rig numbers were seen.")
     return "MLP1 input: the selected harmonics' amplitudes as they are (the seed)."
+
+
+def _ensemble_note(tr) -> str:
+    ms = tr.get("detector_members") or []
+    if len(ms) < 2:
+        return "MLP1: one network (the seed)."
+    sets = "; ".join(f"seed {m['seed']}: {m['amplitude_harmonics']} ({m['hidden']} hidden)" for m in ms)
+    return (f"MLP1 is the mean output of {len(ms)} networks (bagging), each trained on its own draw of "
+            "the training variations with its own GA selection and hidden size; alone, one such "
+            "network gave 2-5 false alarms of 21 on the default rig over ten seeds (mean 3.1), so "
+            "which healthy runs it flagged was the luck of one draw. Members: " + sets + ".")
 
 
 def _phase_note(tr) -> str:
@@ -334,7 +346,7 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 <h2>Targets</h2>{tgt_html}
 <h2>Stage 1: detection (MLP1, amplitude harmonics {tr['amplitude_harmonics']})</h2>
 <p>{_esc(_level_note(tr))}</p>{fig('reference_gains.png', 'per-harmonic reference gains per calibration point (1 = the model matches the engine)')}
-<p>{_esc(_amplitude_note(tr))}</p>{det_tab}
+<p>{_esc(_amplitude_note(tr))}</p><p>{_esc(_ensemble_note(tr))}</p>{det_tab}
 {fig('confusion_detection.png', 'detection confusion matrix (rows: truth)')}
 {fig('fig23_mlp1_outputs.png', 'Fig. 23 counterpart: MLP1 output case by case')}
 <h2>Stage 2: localization (PNN, phase harmonics {tr['phase_harmonics']})</h2>
@@ -346,7 +358,8 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 {fig('fig24_mlp2_outputs.png', 'Fig. 24(a) counterpart: MLP2 output case by case')}
 <h2>Training</h2>
 <p>Hidden sizes chosen by cross-validated Eq. (6) (MLP1, PNN: variations of a case kept in one fold;
-MLP2: {_esc(tr['hidden_size'].get('severity_cv_note', ''))}; a single candidate means no CV was run): MLP1
+MLP2: {_esc(tr['hidden_size'].get('severity_cv_note', ''))}; a single candidate means no CV was run;
+the MLP1 figure is the first member's): MLP1
 {_esc(tr['hidden_size']['detector_best'])}, MLP2 {_esc(tr['hidden_size']['severity_best'])}, PNN spread
 {_esc(tr['hidden_size']['pnn_spread_best'])}. Fit on the training rows: detection Eq. (6)
 {_fmt(tfit['detection_fitness'])}, localization accuracy {_fmt(tfit['localization_accuracy'])},
