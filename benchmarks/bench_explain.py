@@ -336,7 +336,9 @@ def run_trial(i, args, out: Path):
     recs = [Recording.read(p) for p in paths]          # blinded: /truth is not read
     st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),
                                   selector=SelectorSettings(max_terms=args.max_terms,
-                                                            shortlist=args.shortlist),
+                                                            shortlist=args.shortlist,
+                                                            **({} if args.screen_grid is None else
+                                                               {"screen_grid": args.screen_grid})),
                                   workers=args.workers, cache_dir=str(out / "sim_cache"))
     t1 = time.perf_counter()
     rep = pipeline.explain(default_engine(), recs, work / "explain", st,
@@ -414,6 +416,9 @@ def main(argv=None):
     ap.add_argument("--rec-cycles", type=int, default=4, help="engine cycles per truth recording")
     ap.add_argument("--max-terms", type=int, default=2, help="most physics terms explain may add")
     ap.add_argument("--shortlist", type=int, default=2, help="candidates fitted per forward step")
+    ap.add_argument("--screen-grid", type=int, default=None,
+                    help="grid points screening a one-parameter model candidate "
+                         "(default: SelectorSettings's)")
     ap.add_argument("--block", default="default", help="block YAML/name (flexible block)")
     ap.add_argument("--step-s", type=float, default=None, help="solver step (s) for truth and model")
     ap.add_argument("--workers", type=int, default=2)

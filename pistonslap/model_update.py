@@ -17,13 +17,14 @@ so a rerun costs nothing.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 from .cases.study import content_key as _key
 
 #: bump when what explain returns for the same inputs changes (cached updates are then redone)
-UPDATE_VERSION = 2
+UPDATE_VERSION = 3
 #: cycles kept per explain model run; the rest is explain's defaults
 EXPLAIN_CYCLES = 1
 EXPLAIN_MAX_TERMS = 2
@@ -76,9 +77,11 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     from .config import to_mapping
     rows = one_per_point(calib_rows)
     engine = load_engine(engine_ref)
+    selector = SelectorSettings(max_terms=EXPLAIN_MAX_TERMS, min_explained=EXPLAIN_MIN_EXPLAINED)
+    # every selector setting, defaults included: a changed default is a changed update
     key = _key({"v": UPDATE_VERSION, "engine": to_mapping(engine), "block": Path(block_path).name,
                 "recordings": [r["case_id"] for r in rows], "cycles": EXPLAIN_CYCLES,
-                "max_terms": EXPLAIN_MAX_TERMS, "min_explained": EXPLAIN_MIN_EXPLAINED})
+                "selector": dataclasses.asdict(selector)})
     out = Path(work) / "model_update" / key
     rep_path = out / "report.json"
     if rep_path.is_file():
@@ -90,8 +93,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
             pass  # torn report: run again (its simulations are cached)
     recs = [Recording.read(r["file"]) for r in rows]  # never reads /truth
     st = ExplainSettings(sim=SimSettings(cycles=EXPLAIN_CYCLES, fs=recs[0]["accel"].fs, block=block_path),
-                         selector=SelectorSettings(max_terms=EXPLAIN_MAX_TERMS,
-                                                   min_explained=EXPLAIN_MIN_EXPLAINED),
+                         selector=selector,
                          n_fit=len(recs), workers=max(1, int(workers or 2)),
                          # content-keyed: shared by every update in this work folder
                          cache_dir=str(Path(work) / "model_update" / "sim_cache"))

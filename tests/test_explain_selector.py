@@ -173,3 +173,20 @@ def test_pruning_removes_a_term_that_adds_nothing_to_the_refitted_rest():
     assert [h["candidate"] for h in pruned] == ["dial"]
     kept = [h for h in sel.history if h["step"] == "prune-try" and h["candidate"] == "knob"]
     assert kept and kept[0]["lr_drop"] > kept[0]["lr_threshold"]
+
+
+def test_a_second_term_is_judged_against_what_the_first_left():
+    # knob carries ~69 % of the excess, dial the other ~31 %: with min_explained 0.6 the
+    # dial passes only when measured against the excess the knob leaves (the old rule, a
+    # share of the original excess, could never add it)
+    prob = _TwoKnobProblem(k_true=4.0, d_true=4.0, a=0.3, b=0.2)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.6, refine_1d=4))
+    res = sel.select()
+    assert list(res.model) == ["knob", "dial"]
+    added = [h for h in sel.history if h["step"] == "add"]
+    assert [h["candidate"] for h in added] == ["knob", "dial"]
+    assert 0.6 < added[0]["explained"] < 0.8
+    assert added[1]["explained"] > 0.95
+    # and with only the dial's share left but demanded of the original: 0.31 < 0.6
+    e0 = sel.history[0]["chi2"]
+    assert (added[0]["chi2"] - added[1]["chi2"]) / e0 < 0.6

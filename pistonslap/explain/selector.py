@@ -21,7 +21,8 @@ The loop (after the toy checks in the project notes):
    neighbouring cells, :meth:`Selector.set_phi`), passes the likelihood-ratio
    test at family-wise level ``alpha`` with a Bonferroni correction over the
    candidates screened, its CI95 excludes "absent", it removes at least
-   ``min_explained`` of the located excess, and the effective BIC drops;
+   ``min_explained`` of the located excess the model so far leaves, and the
+   effective BIC drops;
    then backward pruning: each term's rest is refitted without it and the term
    goes when, against that refit (with the term at "absent", simulated alike),
    it fails the same likelihood-ratio test (:meth:`Selector.lr_drop`).
@@ -55,10 +56,14 @@ class SelectorSettings:
     max_nfev_model: int = 4      #: least-squares evaluations when simulations are involved
     max_nfev_filter: int = 25
     bic_margin: float = 0.0      #: extra (effective) BIC drop needed to add a term
-    min_explained: float = 0.6   #: share of the located excess chi2 a new term must remove
+    #: share of the located excess chi2 still unexplained (before the step) a new term must remove
+    min_explained: float = 0.6
     alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
-    screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
+    #: grid points screening a one-parameter model candidate (0: probe). The response can
+    #: have a narrow basin (pin offset: chi2 308 at the true 1.1 mm, 638-1000 within 0.3 mm,
+    #: benchmark trial 8): 4 points missed it, 12 (which hold the 4) do not
+    screen_grid: int = 12
     screen_ops: int = 1          #: fit operating points the screen runs at (the most central first)
     filter_grid: int = 12        #: frequencies in a filter candidate's screening grid
 
@@ -577,7 +582,6 @@ class Selector:
     def select(self, base: FitResult | None = None) -> FitResult:
         st = self.st
         cur = base or self.evaluate({}, "base model")
-        excess0 = self.excess_on_mask(cur.comparisons)
         self.history.append({"step": "start", "model": [], "chi2": cur.chi2, "bic": cur.bic})
         rejected: set = set()
         while len(cur.model) < st.max_terms:
@@ -639,8 +643,11 @@ class Selector:
             k_new = self.p.library[name].n_params
             thr = self.lr_threshold(k_new, n_tests)
             excludes = self._ci_excludes_nominal(f, name)
-            explained = (self.excess_on_mask(ref.comparisons) - self.excess_on_mask(f.comparisons)) \
-                / max(excess0, 1e-9)
+            # of what is still unexplained: the first term is judged against the whole
+            # located excess, a second one against what the first left (nothing left: 0)
+            remaining = self.excess_on_mask(cur.comparisons)
+            explained = ((self.excess_on_mask(ref.comparisons) - self.excess_on_mask(f.comparisons))
+                         / remaining if remaining > 1e-9 else 0.0)
             ok = (drop >= thr and d_bic < -st.bic_margin
                   and explained >= st.min_explained and excludes)
             self.history.append({"step": "add" if ok else "reject", "model": list(f.model),

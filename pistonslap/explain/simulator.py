@@ -9,6 +9,7 @@ seen. Only the channels explain uses are kept (``accel``, ``tacho``,
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -70,10 +71,30 @@ def job_key(job: SimJob, st: SimSettings) -> str:
 _BLOCKS: dict = {}
 
 
+@functools.lru_cache(maxsize=64)
+def _file_digest(path: str, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 def _block_id(spec) -> str | None:
-    """A stable identity for the cache key (a path/name, or a built block's cache file)."""
-    if spec is None or isinstance(spec, str):
-        return spec
+    """A stable identity for the cache key (a block YAML's content, or a built block's
+    cache file).
+
+    A YAML path or bundled name is keyed by its file's *content*: the same block reached
+    by another path shares the cache, and a YAML edited in place is a new block (keying
+    by the path alone returned the old block's simulations for it).
+    """
+    if spec is None:
+        return None
+    if isinstance(spec, str):
+        from ..fe_block.config import DATA_DIR
+        p = Path(spec)
+        if not p.is_file() and not p.suffix:
+            p = DATA_DIR / f"{spec}.yaml"
+        if not p.is_file():
+            return spec   # "default" and the like: not a file (the simulate default block)
+        s = p.stat()
+        return f"block-yaml#{_file_digest(str(p.resolve()), s.st_mtime_ns, s.st_size)}"
     damping = getattr(getattr(spec, "config", None), "damping", None)   # not in the FE cache key
     for attr in ("cache_path", "name"):
         v = getattr(spec, attr, None)

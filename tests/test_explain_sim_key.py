@@ -1,0 +1,22 @@
+"""The explain simulation cache keys a block YAML by its content, not its path."""
+import shutil
+
+from pistonslap.engine_model import default_engine
+from pistonslap.explain.simulator import SimJob, SimSettings, job_key
+from pistonslap.fe_block.config import DATA_DIR
+
+
+def _key(block):
+    return job_key(SimJob(default_engine(), 2000.0, 80.0, 1), SimSettings(block=block))
+
+
+def test_block_yaml_is_keyed_by_content(tmp_path):
+    a, b = tmp_path / "a" / "blk.yaml", tmp_path / "b" / "blk.yaml"
+    for p in (a, b):
+        p.parent.mkdir()
+        shutil.copy(DATA_DIR / "3sfe_sweep.yaml", p)
+    assert _key(str(a)) == _key(str(b))            # same block by another path: shared
+    assert _key(str(a)) == _key("3sfe_sweep")      # and by its bundled name
+    b.write_text(b.read_text() + "\n# edited in place\n")
+    assert _key(str(b)) != _key(str(a))            # edited: a new block, not a stale hit
+    assert _key(None) != _key(str(a)) and _key("default") == _key("default")
