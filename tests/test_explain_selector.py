@@ -190,3 +190,27 @@ def test_a_second_term_is_judged_against_what_the_first_left():
     # and with only the dial's share left but demanded of the original: 0.31 < 0.6
     e0 = sel.history[0]["chi2"]
     assert (added[0]["chi2"] - added[1]["chi2"]) / e0 < 0.6
+
+
+class _NarrowProblem(_AnalyticProblem):
+    """A basin of half-width ~0.3 at x = 5.3: between the coarse screen's points on [0, 10]
+    (1.25, 3.75, 6.25, 8.75), every one of which sees the residual as without the knob."""
+
+    def _comp(self, model):
+        c = super()._comp({})
+        x = model.get("knob", {}).get("k", 0.0)
+        c.z = c.z * (1.0 - math.exp(-((x - 5.3) / 0.3) ** 2)) + self.noise[None, :]
+        return c
+
+
+def test_the_shortlisted_grid_is_refined_to_find_a_narrow_basin():
+    def run(refine):
+        prob = _NarrowProblem(x_true=10.0, amp=0.3, noise=0.01)   # z = 3 * shape away from 5.3
+        sel = Selector(prob, [0], SelectorSettings(max_terms=1, shortlist=1, screen_grid=4,
+                                                   refine_grid=refine, min_explained=0.0))
+        return sel, sel.select(), prob.calls
+    sel, coarse, _ = run(1)
+    assert coarse.model == {}                   # 4 points: no signature anywhere
+    sel, fine, calls = run(3)
+    assert fine.model["knob"]["k"] == pytest.approx(5.3, abs=0.25)
+    assert sel.screens[0][0]["score"] > 100     # the refined screen saw the basin

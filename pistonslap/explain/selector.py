@@ -60,10 +60,11 @@ class SelectorSettings:
     min_explained: float = 0.6
     alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
-    #: grid points screening a one-parameter model candidate (0: probe). The response can
-    #: have a narrow basin (pin offset: chi2 308 at the true 1.1 mm, 638-1000 within 0.3 mm,
-    #: benchmark trial 8): 4 points missed it, 12 (which hold the 4) do not
-    screen_grid: int = 12
+    screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
+    #: the ``shortlist`` best of them are screened again on a grid this many times finer
+    #: (odd, so it holds the first): a response can have a basin narrower than 4 points see
+    #: (pin offset, benchmark trial 8: chi2 308 at the true 1.1 mm, 638-1000 within 0.3 mm)
+    refine_grid: int = 3
     screen_ops: int = 1          #: fit operating points the screen runs at (the most central first)
     filter_grid: int = 12        #: frequencies in a filter candidate's screening grid
 
@@ -434,6 +435,55 @@ class Selector:
                     grid.append({"frequency_hz": float(f), "damping_ratio": float(d)})
         return grid
 
+    def _grid_row(self, current: FitResult, name: str, pts: list) -> dict:
+        """Screen row of a one-parameter model candidate from ``pts`` = [(u, residual), ...]."""
+        r_ref = self.res(self.absent(current, name).comparisons, name)
+        chi_ref = float(r_ref @ r_ref)
+        pts = sorted(pts, key=lambda t: t[0])
+        chis = [float(r @ r) for _, r in pts]
+        i = int(np.argmin(chis))
+        sgn = pts[i][1] - r_ref
+        corr = -float(r_ref @ sgn) / math.sqrt(max(float(sgn @ sgn) * chi_ref, 1e-300))
+        par = self.p.library[name].parameters[0]
+        starts = [{par.name: par.from_unit(u)} for u, _ in pts]
+        return {"candidate": name, "score": (chi_ref - chis[i]) * self.phi / self.phi_of(name),
+                "start": starts[i], "starts": starts, "method": "grid", "correlation": corr,
+                "features": self.features_of(name), "grid": pts}
+
+    def _refine(self, current: FitResult, rows: list[dict]) -> list[dict]:
+        """The grid of the ``shortlist`` best one-parameter model candidates, ``refine_grid``
+        times finer (odd: it holds the coarse points), then the rows re-sorted.
+
+        A response can have a basin narrower than the coarse spacing (pin offset: chi2 308
+        at the true 1.1 mm, 638-1000 within 0.3 mm of it); refining only the candidates
+        the fit will consider costs (m - 1) n simulations each instead of for all.
+        """
+        m = int(self.st.refine_grid)
+        if m <= 1:
+            return rows
+        n = self.st.screen_grid * m
+        fine = (np.arange(n) + 0.5) / n
+        top = [r for r in rows if r.get("grid") is not None][:self.st.shortlist]
+        models, meta = [], []
+        for r in top:
+            name = r["candidate"]
+            par = self.p.library[name].parameters[0]
+            have = [u for u, _ in r["grid"]]
+            for u in fine:
+                if min(abs(u - h) for h in have) > 1e-9:
+                    models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
+                    meta.append((r, float(u)))
+        if not models:
+            return rows
+        comps = self.p.compare(models, self.ops, "sensitivities (refined grid)")
+        extra: dict = {}
+        for (r, u), c in zip(meta, comps):
+            extra.setdefault(r["candidate"], []).append((u, self.res(c, r["candidate"])))
+        out = [self._grid_row(current, r["candidate"], r["grid"] + extra[r["candidate"]])
+               if r["candidate"] in extra else r for r in rows]
+        out.sort(key=lambda r: -r["score"])
+        return out
+
     def screen(self, current: FitResult, exclude: set) -> list[dict]:
         """Score each candidate not in the model; best first."""
         import time
@@ -445,7 +495,13 @@ class Selector:
                 # fit: at nine points it would otherwise be most of the cost
                 self.ops = list(self.screen_ops)
                 current = self.evaluate(current.model, "screen reference")
-            return self._screen(current, exclude)
+            rows = self._screen(current, exclude)
+            rows = self._refine(current, rows)
+            for r in rows:
+                r.pop("grid", None)
+            self.screens.append([{k: v for k, v in r.items() if k in ("candidate", "score", "method",
+                                                                       "correlation")} for r in rows])
+            return rows
         finally:
             self.ops = ops_keep
             self.screen_seconds += time.perf_counter() - t0
@@ -503,18 +559,7 @@ class Selector:
             for (name, par, u), c in zip(meta, comps):
                 by.setdefault(name, []).append((u, self.res(c, name)))
             for name, cand in grid_models:
-                r_ref = self.res(self.absent(current, name).comparisons, name)
-                chi_ref = float(r_ref @ r_ref)
-                pts = by[name]
-                chis = [float(r @ r) for _, r in pts]
-                i = int(np.argmin(chis))
-                sgn = pts[i][1] - r_ref
-                corr = -float(r_ref @ sgn) / math.sqrt(max(float(sgn @ sgn) * chi_ref, 1e-300))
-                par = cand.parameters[0]
-                starts = [{par.name: par.from_unit(u)} for u, _ in pts]
-                rows.append({"candidate": name, "score": (chi_ref - chis[i]) * self.phi / self.phi_of(name),
-                             "start": starts[i], "starts": starts, "method": "grid",
-                             "correlation": corr, "features": self.features_of(name)})
+                rows.append(self._grid_row(current, name, by[name]))
         if probes_models:
             comps = self.p.compare(probes_models, self.ops, "sensitivities")
             best: dict = {}
@@ -552,8 +597,6 @@ class Selector:
                     best[name]["starts"] = best[name]["starts"] + starts
             rows.extend(best.values())
         rows.sort(key=lambda r: -r["score"])
-        self.screens.append([{k: v for k, v in r.items() if k in ("candidate", "score", "method",
-                                                                   "correlation")} for r in rows])
         return rows
 
     def absent(self, current: FitResult, name: str) -> FitResult:
