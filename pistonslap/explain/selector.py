@@ -3,11 +3,15 @@
 The loop (after the toy checks in the project notes):
 
 1. **Screen** every candidate not yet in the model by its sensitivity
-   signature at the *current* fit (recomputed after each refit): for model
-   physics one finite-difference probe ``u + h`` per parameter and
-   operating point (one simulation each), scored by the chi-square drop the
-   best step along that signature would give (``(r.s)^2 / s.s``); for
-   post-simulation filters a coarse grid evaluated exactly (no simulation).
+   signature at the *current* fit (recomputed after each refit): a
+   one-parameter model candidate by its chi-square over an even grid of its
+   bounds (``screen_grid`` points, one simulation each at the screening
+   operating point), the ``shortlist`` best of them again on a grid
+   ``refine_grid`` times finer (responses can have basins narrower than the
+   coarse spacing); other model physics by one finite-difference probe
+   ``u + h`` per parameter, scored by the chi-square drop the best step along
+   that signature would give (``(r.s)^2 / s.s``); post-simulation filters
+   on a coarse grid evaluated exactly (no simulation).
 2. **Fit** the shortlisted ones. A one-parameter model candidate (every
    simulated candidate of the library) is fitted on a *surrogate*: the
    starts (probe, an even grid over the bounds, and "absent") are
