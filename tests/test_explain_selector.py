@@ -214,3 +214,27 @@ def test_the_shortlisted_grid_is_refined_to_find_a_narrow_basin():
     sel, fine, calls = run(3)
     assert fine.model["knob"]["k"] == pytest.approx(5.3, abs=0.25)
     assert sel.screens[0][0]["score"] > 100     # the refined screen saw the basin
+
+
+class _RoughProblem(_AnalyticProblem):
+    """A smooth minimum at 4.0 plus a wiggle in x far finer than any fit step: the
+    one-cycle slap objective's chaos in miniature."""
+
+    def _comp(self, model):
+        c = super()._comp(model)
+        x = model.get("knob", {}).get("k", 0.0)
+        c.z = c.z + 0.6 * math.sin(997.0 * x) * np.cos(np.linspace(0, 7 * np.pi, c.z.size))[None, :]
+        return c
+
+
+def test_a_rough_objective_widens_the_profile_ci():
+    def ci(step):
+        prob = _RoughProblem(x_true=4.0, amp=0.2, noise=0.01)
+        sel = Selector(prob, [0], SelectorSettings(refine_1d=4, roughness_step=step))
+        f = sel.fit(["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
+        return f.ci95["knob"]["k"], f.profile["roughness_chi2"], prob.calls
+    (lo0, hi0), r0, n0 = ci(0.0)
+    (lo, hi), r, n = ci(0.003)
+    assert r0 == 0.0 and r > 5.0 and n == n0 + 2      # two extra runs measure it
+    assert hi - lo > 1.5 * (hi0 - lo0)
+    assert lo < 4.0 < hi

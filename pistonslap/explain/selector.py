@@ -69,6 +69,9 @@ class SelectorSettings:
     #: (odd, so it holds the first): a response can have a basin narrower than 4 points see
     #: (pin offset, benchmark trial 8: chi2 308 at the true 1.1 mm, 638-1000 within 0.3 mm)
     refine_grid: int = 3
+    #: unit-coordinate offset of the two extra runs either side of a one-parameter fit's best
+    #: point that measure the objective's roughness for its CI95 (0: none)
+    roughness_step: float = 0.003
     screen_ops: int = 1          #: fit operating points the screen runs at (the most central first)
     filter_grid: int = 12        #: frequencies in a filter candidate's screening grid
 
@@ -292,8 +295,11 @@ class Selector:
         its chi2 minimised on a fine grid, and only that minimum confirmed
         with a real simulation; repeated ``refine_1d`` times or until the
         step is below 0.005 in unit coordinates. The CI95 is the profile
-        interval ``chi2 <= chi2_min + 3.84 s^2 phi`` on the same surrogate
-        (with ``s^2 = max(1, chi2_min / (n - k))``: misfit widens it).
+        interval ``chi2 <= chi2_min + 3.84 s^2 phi + 1.96 sqrt(2) s_r`` on the
+        same surrogate (with ``s^2 = max(1, chi2_min / (n - k))``: misfit
+        widens it; ``s_r`` the spread of chi2 over two extra runs
+        ``roughness_step`` either side of the best point: a chaotic objective
+        widens it).
         """
         name = names[-1]
         par = self.p.library[name].parameters[0]
@@ -322,6 +328,17 @@ class Selector:
             if u_new is None or min(abs(u_new - u) for u in us) < 0.005:
                 break
             run([u_new], "confirm")
+        rough = 0.0
+        d = float(self.st.roughness_step)
+        if d > 0:
+            # the objective's own roughness: one-cycle slap runs are chaotic in their
+            # parameters, so chi2 a hair either side of the best point differs by far more
+            # than the profile CI's 3.84; that spread widens the CI (below)
+            ub = min(pts, key=lambda u: pts[u][1])
+            run([ub - d, ub + d], "roughness")
+            near = [pts[u][1] for u in pts if abs(u - ub) <= d * 1.001]
+            if len(near) >= 2:
+                rough = float(np.std(near, ddof=1))
         ub = min(pts, key=lambda u: pts[u][1])
         r, chi2, comps = pts[ub]
         model = model_at(ub)
@@ -334,7 +351,7 @@ class Selector:
         try:
             masked = FitResult(model=model, chi2=chi2, n=r.size, k=out.k, comparisons=comps,
                                phi=self.phi)
-            lo, hi = self._profile_ci(us, pts, ub, masked)
+            lo, hi = self._profile_ci(us, pts, ub, masked, rough)
         finally:
             self.phi = phi_keep
         ci = {n: {} for n in model}
@@ -344,6 +361,7 @@ class Selector:
         ci[name][par.name] = [par.from_unit(lo), par.from_unit(hi)]
         out.ci95 = ci
         out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
+                       "roughness_chi2": rough,
                        "values": [par.from_unit(u) for u in us]}
         return out
 
@@ -386,11 +404,16 @@ class Selector:
         h = 1e-4
         return (r_at(ub + h)[0] - r_at(ub - h)[0]) / (2 * h)
 
-    def _profile_ci(self, us, pts, ub, res: FitResult):
+    def _profile_ci(self, us, pts, ub, res: FitResult, roughness: float = 0.0):
         """Unit-coordinate profile CI95 around ``ub`` (surrogate near the minimum,
-        linear interpolation of the evaluated chi2 farther out)."""
+        linear interpolation of the evaluated chi2 farther out).
+
+        ``roughness``: standard deviation of chi2 between runs a hair apart (the
+        objective's own noise); a difference of two such values is uncertain by
+        ``sqrt(2)`` times it, so ``1.96 sqrt(2) roughness`` is added to the threshold.
+        """
         s2 = max(1.0, res.chi2 / self.phi / max(res.n / self.phi - res.k, 1.0))
-        limit = res.chi2 + 3.84 * s2 * self.phi
+        limit = res.chi2 + 3.84 * s2 * self.phi + 1.96 * math.sqrt(2.0) * roughness
         tri, r_at = self._quad(us, pts, ub)
         grid = np.linspace(0.0, 1.0, 2001)
         chi = np.interp(grid, us, [pts[u][1] for u in us])
