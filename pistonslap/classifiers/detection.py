@@ -10,6 +10,20 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from ._layers import hidden_tuple, one_blas_thread, minmax_apply, minmax_fit, mlp_forward
 
 
+def binary_fit_data(est, X, y):
+    """Validated ``(X, y)`` of a slap/normal classifier's ``fit``; sets ``est.classes_``."""
+    X, y = validate_data(est, X, y, dtype=np.float64)
+    check_classification_targets(y)
+    est.classes_ = unique_labels(y)
+    if est.classes_.size > 2:
+        raise ValueError(f"y: got {est.classes_.size} classes; Only binary classification "
+                         "is supported (0 = normal, 1 = slap).")
+    if est.classes_.size < 2:
+        raise ValueError(f"y: got 1 class {est.classes_.tolist()}; allowed: both normal (0) "
+                         "and slap (1) cases")
+    return X, y
+
+
 class DetectionMLP(ClassifierMixin, BaseEstimator):
     """Two-layer perceptron that says whether a recording shows piston slap.
 
@@ -72,15 +86,7 @@ class DetectionMLP(ClassifierMixin, BaseEstimator):
         -------
         self
         """
-        X, y = validate_data(self, X, y, dtype=np.float64)
-        check_classification_targets(y)
-        self.classes_ = unique_labels(y)
-        if self.classes_.size > 2:
-            raise ValueError(f"y: got {self.classes_.size} classes; Only binary classification "
-                             "is supported (0 = normal, 1 = slap).")
-        if self.classes_.size < 2:
-            raise ValueError(f"y: got 1 class {self.classes_.tolist()}; allowed: both normal (0) "
-                             "and slap (1) cases")
+        X, y = binary_fit_data(self, X, y)
         self.center_, self.half_range_ = minmax_fit(X)
         Z = minmax_apply(X, self.center_, self.half_range_)
         net = MLPClassifier(hidden_layer_sizes=hidden_tuple(self.hidden_layer_sizes),

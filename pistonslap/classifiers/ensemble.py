@@ -3,10 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
-from sklearn.utils.multiclass import check_classification_targets, unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .detection import DetectionMLP
+from .detection import DetectionMLP, binary_fit_data
 
 
 def _sets(feature_sets, n_features):
@@ -94,9 +93,7 @@ class DetectionEnsemble(ClassifierMixin, BaseEstimator):
         -------
         self
         """
-        X, y = validate_data(self, X, y, dtype=np.float64)
-        check_classification_targets(y)
-        self.classes_ = unique_labels(y)
+        X, y = binary_fit_data(self, X, y)
         sets = _sets(self.feature_sets, X.shape[1])
         hidden = self._hidden(len(sets))
         rows = [np.ones(X.shape[0], dtype=bool)] * len(sets)
