@@ -232,6 +232,7 @@ def test_a_rough_objective_widens_the_profile_ci():
         prob = _RoughProblem(x_true=4.0, amp=0.2, noise=0.01)
         sel = Selector(prob, [0], SelectorSettings(refine_1d=4, roughness_step=step))
         f = sel.fit(["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
+        sel.widen_ci(f, "knob")
         return f.ci95["knob"]["k"], f.profile["roughness_chi2"], prob.calls
     (lo0, hi0), r0, n0 = ci(0.0)
     (lo, hi), r, n = ci(0.003)

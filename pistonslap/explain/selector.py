@@ -31,7 +31,9 @@ The loop (after the toy checks in the project notes):
    goes when, against that refit (with the term at "absent", simulated alike),
    it fails the same likelihood-ratio test (:meth:`Selector.lr_drop`).
 4. **Confidence**: for one-parameter fits the profile interval
-   ``chi2 <= chi2_min + 3.84 s^2 phi`` (``s^2 = max(1, reduced chi2)``);
+   ``chi2 <= chi2_min + 3.84 s^2 phi + 1.96 sqrt(2) s_r`` (``s^2 = max(1,
+   reduced chi2)``; ``s_r`` the objective's roughness, from two runs a hair
+   either side of the added term's best point, :meth:`Selector.widen_ci`);
    for filters ``cov = s^2 phi (J^T J)^-1`` from the Jacobian.
 """
 from __future__ import annotations
@@ -295,11 +297,9 @@ class Selector:
         its chi2 minimised on a fine grid, and only that minimum confirmed
         with a real simulation; repeated ``refine_1d`` times or until the
         step is below 0.005 in unit coordinates. The CI95 is the profile
-        interval ``chi2 <= chi2_min + 3.84 s^2 phi + 1.96 sqrt(2) s_r`` on the
-        same surrogate (with ``s^2 = max(1, chi2_min / (n - k))``: misfit
-        widens it; ``s_r`` the spread of chi2 over two extra runs
-        ``roughness_step`` either side of the best point: a chaotic objective
-        widens it).
+        interval ``chi2 <= chi2_min + 3.84 s^2 phi`` on the same surrogate
+        (with ``s^2 = max(1, chi2_min / (n - k))``: misfit widens it), widened
+        by :meth:`widen_ci` for the term the forward step adds.
         """
         name = names[-1]
         par = self.p.library[name].parameters[0]
@@ -328,17 +328,6 @@ class Selector:
             if u_new is None or min(abs(u_new - u) for u in us) < 0.005:
                 break
             run([u_new], "confirm")
-        rough = 0.0
-        d = float(self.st.roughness_step)
-        if d > 0:
-            # the objective's own roughness: one-cycle slap runs are chaotic in their
-            # parameters, so chi2 a hair either side of the best point differs by far more
-            # than the profile CI's 3.84; that spread widens the CI (below)
-            ub = min(pts, key=lambda u: pts[u][1])
-            run([ub - d, ub + d], "roughness")
-            near = [pts[u][1] for u in pts if abs(u - ub) <= d * 1.001]
-            if len(near) >= 2:
-                rough = float(np.std(near, ddof=1))
         ub = min(pts, key=lambda u: pts[u][1])
         r, chi2, comps = pts[ub]
         model = model_at(ub)
@@ -351,7 +340,7 @@ class Selector:
         try:
             masked = FitResult(model=model, chi2=chi2, n=r.size, k=out.k, comparisons=comps,
                                phi=self.phi)
-            lo, hi = self._profile_ci(us, pts, ub, masked, rough)
+            lo, hi = self._profile_ci(us, pts, ub, masked)
         finally:
             self.phi = phi_keep
         ci = {n: {} for n in model}
@@ -361,9 +350,42 @@ class Selector:
         ci[name][par.name] = [par.from_unit(lo), par.from_unit(hi)]
         out.ci95 = ci
         out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
-                       "roughness_chi2": rough,
+                       "roughness_chi2": 0.0,
                        "values": [par.from_unit(u) for u in us]}
+        out._profile_state = (name, par, pts, run, ub, masked)
         return out
+
+    def widen_ci(self, f: FitResult, name: str) -> float:
+        """Widen the profile CI95 of ``name`` in ``f`` (a one-parameter fit) by the
+        objective's roughness; returns that roughness (chi2 units; 0 when not measured).
+
+        One-cycle slap runs are chaotic in their parameters: chi2 a hair either side
+        of the best point can differ by far more than the 3.84 the profile interval
+        allows (pin offset, benchmark trial 1: 264 at 0.742 mm, 452 at 0.764 mm), so
+        that interval missed the true value half the time. Two runs ``roughness_step``
+        either side of the best point measure the spread ``s_r``; a difference of two
+        such values is uncertain by ``sqrt(2) s_r``, so ``1.96 sqrt(2) s_r`` joins the
+        threshold. Run for the term being added only (two simulations per fit point).
+        """
+        state = getattr(f, "_profile_state", None)
+        d = float(self.st.roughness_step)
+        if state is None or d <= 0 or state[0] != name:
+            return 0.0
+        _, par, pts, run, ub, masked = state
+        run([ub - d, ub + d], "roughness")
+        near = [pts[u][1] for u in pts if abs(u - ub) <= d * 1.001]
+        rough = float(np.std(near, ddof=1)) if len(near) >= 2 else 0.0
+        us = np.array(sorted(pts))
+        phi_keep = self.phi
+        self.phi = self.phi_of(name)
+        try:
+            lo, hi = self._profile_ci(us, pts, ub, masked, rough)
+        finally:
+            self.phi = phi_keep
+        f.ci95.setdefault(name, {})[par.name] = [par.from_unit(lo), par.from_unit(hi)]
+        f.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
+                     "roughness_chi2": rough, "values": [par.from_unit(u) for u in us]}
+        return rough
 
     @staticmethod
     def _neighbours(us, ub):
@@ -712,6 +734,7 @@ class Selector:
             d_bic, f, name, ref, drop = min(scored, key=lambda t: t[0])
             k_new = self.p.library[name].n_params
             thr = self.lr_threshold(k_new, n_tests)
+            self.widen_ci(f, name)
             excludes = self._ci_excludes_nominal(f, name)
             # of what is still unexplained: the first term is judged against the whole
             # located excess, a second one against what the first left (nothing left: 0)
