@@ -504,12 +504,33 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
     return pipe, info
 
 
+def _detector_member(cfg: RunConfig, base, seed: int, variation, apts_aB, who: str) -> dict:
+    """One MLP1 member: its variation draw (``seed``), GA selection and hidden-size table."""
+    from .classifiers import DetectionMLP, build_seed_design
+    from .classifiers.diagnosis import excess_log_amplitudes
+    from .signal import select_amplitude_features
+    t = time.perf_counter()
+    n_slap, n_norm, rel_std = variation
+    design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=seed)
+    det_X = design.amplitudes
+    if apts_aB is not None:  # MLP1's inputs, as DiagnosisPipeline makes them
+        det_X = excess_log_amplitudes(design.amplitudes, design.speed_rpm, design.load_Nm, *apts_aB)
+    _say(f"{who}GA amplitude selection (k={cfg.k_amplitude}, inside {cfg.cv} CV folds) ...")
+    sel = select_amplitude_features(det_X, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv, seed=seed,
+                                    generations=cfg.ga_generations, population=cfg.ga_population)
+    t_sel = time.perf_counter() - t
+    tab = _select(DetectionMLP(), det_X[:, sel.selected], design.y_slap, cfg.hidden_sizes,
+                  cv=cfg.cv, seed=seed, groups=design.case_id)
+    return {"seed": seed, "design": design, "selection": sel, "table": tab,
+            "harmonics": tuple(int(i) + 1 for i in sel.selected),
+            "selection_s": t_sel, "hidden_size_s": time.perf_counter() - t - t_sel}
+
+
 def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
     from .classifiers import (PNN, DetectionEnsemble, DetectionMLP, DiagnosisPipeline, SeverityMLP,
-                              build_seed_design, envelope_rms, fitness, severity_from_clearance_ratio)
-    from .classifiers.diagnosis import (excess_log_amplitudes, excess_phases, normal_amplitudes,
-                                        normal_baseline)
-    from .signal import feature_variation_std, select_amplitude_features, select_phase_features
+                              envelope_rms, fitness, severity_from_clearance_ratio)
+    from .classifiers.diagnosis import excess_phases, normal_amplitudes, normal_baseline
+    from .signal import feature_variation_std, select_phase_features
     timings = {}
     t = time.perf_counter()
     base = base_feature_set(train_rows)
@@ -536,29 +557,12 @@ def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: 
                if amp_ref == "normal" else None)
     timings["design_s"] = time.perf_counter() - t
 
-    members = []
-    for m in range(cfg.detectors):
-        t = time.perf_counter()
-        seed = cfg.seed + m
-        design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=seed)
-        if m == 0:
-            _say(f"training set: {int(np.sum(design.y_slap == 1))} slap + "
-                 f"{int(np.sum(design.y_slap == 0))} normal varied rows ({len(base)} simulated cases "
-                 f"x {n_variations}); variation from {len(calib_rows)} calibration recordings, median "
-                 f"amplitude CV {np.median(amp_cv):.3f}")
-        det_X = design.amplitudes
-        if apts_aB is not None:  # MLP1's inputs, as DiagnosisPipeline makes them
-            det_X = excess_log_amplitudes(design.amplitudes, design.speed_rpm, design.load_Nm, *apts_aB)
-        who = f"MLP1 {m + 1}/{cfg.detectors}: " if cfg.detectors > 1 else ""
-        _say(f"{who}GA amplitude selection (k={cfg.k_amplitude}, inside {cfg.cv} CV folds) ...")
-        sel = select_amplitude_features(det_X, design.y_slap, k=cfg.k_amplitude, cv=cfg.cv, seed=seed,
-                                        generations=cfg.ga_generations, population=cfg.ga_population)
-        t_sel = time.perf_counter() - t
-        tab = _select(DetectionMLP(), det_X[:, sel.selected], design.y_slap, cfg.hidden_sizes,
-                      cv=cfg.cv, seed=seed, groups=design.case_id)
-        members.append({"seed": seed, "design": design, "selection": sel, "table": tab,
-                        "harmonics": tuple(int(i) + 1 for i in sel.selected),
-                        "selection_s": t_sel, "hidden_size_s": time.perf_counter() - t - t_sel})
+    _say(f"training set: {n_slap} slap + {n_norm} normal varied rows ({len(base)} simulated cases "
+         f"x {n_variations}); variation from {len(calib_rows)} calibration recordings, median "
+         f"amplitude CV {np.median(amp_cv):.3f}")
+    members = [_detector_member(cfg, base, cfg.seed + m, (n_slap, n_norm, rel_std), apts_aB,
+                                f"MLP1 {m + 1}/{cfg.detectors}: " if cfg.detectors > 1 else "")
+               for m in range(cfg.detectors)]
     design, amp_sel, det_tab = members[0]["design"], members[0]["selection"], members[0]["table"]
     slap = design.y_slap == 1
     # the detector reads the union of the members' harmonics (member 0's first)

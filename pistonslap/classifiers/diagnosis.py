@@ -483,7 +483,7 @@ class DiagnosisPipeline(BaseEstimator):
             raise ValueError(f"detector_rows: got {len(detector_rows)} items; allowed: (amplitudes, "
                              "y_slap, speed_rpm, load_Nm, member)")
         dA, dy, ds, dq, dm = detector_rows
-        dA, _, ds, dq = self._inputs(dA, dA, ds, dq, fitted=False)
+        dA, _, ds, dq = self._inputs(dA, dA, ds, dq, fitted=False)  # stage 1 reads no phases
         if dA.shape[1] != n_harmonics:
             raise ValueError(f"detector_rows: {dA.shape[1]} harmonics; allowed: {n_harmonics}")
         dy = np.asarray(dy).astype(int).ravel()

@@ -68,8 +68,9 @@ class SelectorSettings:
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
     screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
     #: the ``shortlist`` best of them are screened again on a grid this many times finer
-    #: (odd, so it holds the first): a response can have a basin narrower than 4 points see
-    #: (pin offset, benchmark trial 8: chi2 308 at the true 1.1 mm, 638-1000 within 0.3 mm)
+    #: (odd, so it holds the first): a response can have a basin narrower than the coarse
+    #: spacing (pin offset, benchmark trial 8: chi2 308 at the true 1.1 mm, 638-1000 within
+    #: 0.3 mm of it)
     refine_grid: int = 3
     #: unit-coordinate offset of the two extra runs either side of a one-parameter fit's best
     #: point that measure the objective's roughness for its CI95 (0: none)
