@@ -256,9 +256,10 @@ def _ensemble_note(tr) -> str:
         return "MLP1: one network (the seed)."
     sets = "; ".join(f"seed {m['seed']}: {m['amplitude_harmonics']} ({m['hidden']} hidden)" for m in ms)
     return (f"MLP1 is the mean output of {len(ms)} networks (bagging), each trained on its own draw of "
-            "the training variations with its own GA selection and hidden size; alone, one such "
-            "network gave 2-5 false alarms of 21 on the default rig over ten seeds (mean 3.1), so "
-            "which healthy runs it flagged was the luck of one draw. Members: " + sets + ".")
+            "the training variations with its own GA selection and hidden size. Why (measured when "
+            "it was chosen, README): alone, one such network gave 2-5 false alarms of 21 on the "
+            "default rig over ten seeds (mean 3.1), so which healthy runs it flagged was the luck "
+            "of one draw; ten members gave 2-3. Members: " + sets + ".")
 
 
 def _phase_note(tr) -> str:
