@@ -71,7 +71,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     from .engine_model import load_engine
     from .explain import ExplainSettings, explain
     from .explain.selector import SelectorSettings
-    from .explain.simulator import SimSettings
+    from .explain.simulator import SimSettings, block_identity
     from .recording import Recording
 
     from .config import to_mapping
@@ -79,7 +79,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     engine = load_engine(engine_ref)
     selector = SelectorSettings(max_terms=EXPLAIN_MAX_TERMS, min_explained=EXPLAIN_MIN_EXPLAINED)
     # every selector setting, defaults included: a changed default is a changed update
-    key = _key({"v": UPDATE_VERSION, "engine": to_mapping(engine), "block": Path(block_path).name,
+    key = _key({"v": UPDATE_VERSION, "engine": to_mapping(engine), "block": block_identity(block_path),
                 "recordings": [r["case_id"] for r in rows], "cycles": EXPLAIN_CYCLES,
                 "selector": dataclasses.asdict(selector)})
     out = Path(work) / "model_update" / key

@@ -63,7 +63,7 @@ def job_key(job: SimJob, st: SimSettings) -> str:
     payload = {"v": _CACHE_VERSION, "engine": _engine_mapping(job.engine),
                "speed_rpm": float(job.speed_rpm), "load_Nm": float(job.load_Nm),
                "cycles": int(job.cycles), "warmup": int(st.warmup_cycles), "fs": float(st.fs),
-               "block": _block_id(st.block), "step_s": st.step_s, "seed": int(job.seed)}
+               "block": block_identity(st.block), "step_s": st.step_s, "seed": int(job.seed)}
     text = json.dumps(payload, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
@@ -76,7 +76,7 @@ def _file_digest(path: str, mtime_ns: int, size: int) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
-def _block_id(spec) -> str | None:
+def block_identity(spec) -> str | None:
     """A stable identity for the cache key (a block YAML's content, or a built block's
     cache file).
 
@@ -87,10 +87,8 @@ def _block_id(spec) -> str | None:
     if spec is None:
         return None
     if isinstance(spec, str):
-        from ..fe_block.config import DATA_DIR
-        p = Path(spec)
-        if not p.is_file() and not p.suffix:
-            p = DATA_DIR / f"{spec}.yaml"
+        from ..fe_block.config import block_yaml_path
+        p = block_yaml_path(spec)
         if not p.is_file():
             return spec   # "default" and the like: not a file (the simulate default block)
         s = p.stat()

@@ -154,12 +154,17 @@ class BlockConfig:
             raise ConfigError("accelerometers", names, "unique channel names")
 
 
-def load_block_config(path_or_name: str | Path) -> BlockConfig:
-    """Load a block YAML file; a bare name looks in ``pistonslap/data/blocks``."""
+def block_yaml_path(path_or_name: str | Path) -> Path:
+    """The YAML file of a block path or bundled name (a bare name looks in ``pistonslap/data/blocks``)."""
     p = Path(path_or_name)
     if not p.suffix and not p.exists():
         p = DATA_DIR / f"{path_or_name}.yaml"
-    return from_mapping(BlockConfig, load_yaml(p), "block")
+    return p
+
+
+def load_block_config(path_or_name: str | Path) -> BlockConfig:
+    """Load a block YAML file; a bare name looks in ``pistonslap/data/blocks``."""
+    return from_mapping(BlockConfig, load_yaml(block_yaml_path(path_or_name)), "block")
 
 
 def block_config_mapping(cfg: BlockConfig) -> dict:
