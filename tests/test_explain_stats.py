@@ -7,7 +7,7 @@ import pytest
 from pistonslap.explain.features import FeatureSpec, align
 from pistonslap.explain.library import BlockMode, Parameter, SensorResonance, default_library
 from pistonslap.explain.locate import (CompareSettings, bonferroni_z, compare_all, find_regions,
-                                       significance_mask, _circular_span)
+                                       scan_stat, significance_mask, _circular_span)
 from pistonslap.explain.pipeline import choose_fit_ops
 from pistonslap.recording import Channel, Recording
 
@@ -55,6 +55,39 @@ def test_null_maps_rarely_significant():
         mask, *_ = significance_mask(z, 0.05)
         hits += bool(mask.any())
     assert hits / 200 <= 0.1   # family-wise rate ~0.05
+
+
+def test_run_test_finds_a_ring_the_cell_tests_miss():
+    # a ring at one crank angle: z 3 in two adjacent windows of one band at both
+    # operating points; no cell reaches the per-cell or Stouffer thresholds (4.6, 4.4)
+    rng = np.random.default_rng(3)
+    z = 0.3 * rng.standard_normal((2, 5, 72))
+    z[:, 2, 40:42] = 3.0
+    mask, stouffer, each, z_each, z_comb = significance_mask(z, 0.01)
+    assert not each.any() and np.abs(stouffer).max() < z_comb
+    assert mask[2, 40] and mask[2, 41]
+    assert mask.sum() == 2
+    s = scan_stat(z)
+    assert s.shape == (2, 5, 72)
+    assert s[0, 2, 40] == pytest.approx(12.0 / 2.0)     # sum of 4 z's / sqrt(2 ops x 2 windows)
+    # one-sided: the same run quieter than the model is left to the cell tests
+    mask_neg, *_ = significance_mask(-z, 0.01)
+    assert not mask_neg.any()
+    from types import SimpleNamespace
+    comps = [SimpleNamespace(z=z[i], excess=np.where(z[i] > 1, 1.0, 0.0)) for i in range(2)]
+    regs = find_regions(comps, np.array([[400.0 * 2 ** b, 800.0 * 2 ** b] for b in range(5)]),
+                        np.arange(73) * 10.0)
+    assert len(regs) == 1
+    r = regs[0]
+    assert r.crank_deg == (400.0, 420.0) and r.band_hz == (1600.0, 3200.0)
+    assert r.run_z == pytest.approx(6.0) and r.operating_points == []
+
+
+def test_run_test_wraps_the_cycle():
+    z = np.zeros((2, 5, 72))
+    z[:, 1, [71, 0]] = 3.0
+    mask, *_ = significance_mask(z, 0.01)
+    assert mask[1, 71] and mask[1, 0]
 
 
 def test_circular_span_wraps():

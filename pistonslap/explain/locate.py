@@ -26,9 +26,11 @@ report only) once before anything is fitted
 (:meth:`pistonslap.explain.problem.Problem.calibrate`).
 
 ``z = (f_rec - f_model) / sigma``. A cell is significant when ``|z|`` exceeds
-a Bonferroni threshold over all cells and operating points, or when the
+a Bonferroni threshold over all cells and operating points, when the
 Stouffer combination over operating points exceeds the threshold over the
-cells of one map (consistent but weaker mismatches). Significant cells are
+cells of one map (consistent but weaker mismatches), or when it lies in a
+run of 2-3 windows of one band whose summed z over windows and operating
+points is significantly positive (:func:`scan_stat`: a ring at one crank angle). Significant cells are
 grouped into connected regions (adjacent windows, circular over 720 deg, and
 adjacent bands).
 
@@ -48,7 +50,7 @@ from scipy.stats import norm
 from .features import Aligned
 
 __all__ = ["CompareSettings", "Comparison", "compare_all", "bonferroni_z", "find_regions",
-           "Region", "model_spread"]
+           "Region", "model_spread", "scan_stat"]
 
 
 @dataclass(frozen=True)
@@ -249,6 +251,8 @@ class Region:
     n_cells: int
     chi2: float
     operating_points: list = field(default_factory=list)
+    #: strongest run statistic (:func:`scan_stat`) of 2-3 windows of one band inside the region
+    run_z: float = 0.0
 
     def to_dict(self) -> dict:
         return {"crank_deg": [round(self.crank_deg[0], 3), round(self.crank_deg[1], 3)],
@@ -256,22 +260,59 @@ class Region:
                 "band_hz": [float(self.band_hz[0]), float(self.band_hz[1])],
                 "significance": {"z_max": round(float(self.z_max), 3), "n_cells": int(self.n_cells),
                                  "chi2": round(float(self.chi2), 3), "sign": int(self.sign),
+                                 "run_z": round(float(self.run_z), 3),
                                  "operating_points": list(self.operating_points)}}
 
 
-def significance_mask(z_maps: np.ndarray, alpha: float):
-    """Boolean (n_bands, n_windows) map of significant cells and the two thresholds.
+#: run lengths (windows) of the matched "ring at one crank angle" test
+SCAN_LENGTHS = (2, 3)
 
-    ``z_maps``: (n_ops, n_bands, n_windows). Half of ``alpha`` goes to the
-    per-cell test over all cells of all maps, half to the Stouffer test over
-    the cells of one map.
+
+def scan_stat(z_maps: np.ndarray, lengths=SCAN_LENGTHS):
+    """Matched statistic for an effect at one crank angle across operating points.
+
+    An impact the model lacks (valve seating, a loose part) rings for a few
+    windows at the same crank angle at every operating point, mostly in one
+    band: the per-cell tests see each cell at z 2-4 only. Summing z over ``L``
+    consecutive windows of one band and over operating points
+    (``S = sum z / sqrt(n_ops L)``, N(0, 1) under the null) collects it.
+    Returns ``(S, starts)``: ``S`` (n_lengths, n_bands, n_windows) for the run
+    starting at each window (circular over the cycle).
+    """
+    n_ops = z_maps.shape[0]
+    zb = z_maps.sum(axis=0)                    # (n_bands, n_windows)
+    out = np.stack([sum(np.roll(zb, -k, axis=1) for k in range(L)) / math.sqrt(n_ops * L)
+                    for L in lengths])
+    return out
+
+
+def significance_mask(z_maps: np.ndarray, alpha: float):
+    """Boolean (n_bands, n_windows) map of significant cells and the two cell thresholds.
+
+    ``z_maps``: (n_ops, n_bands, n_windows). ``alpha`` is split in three: the
+    per-cell test over all cells of all maps; the Stouffer test over the cells
+    of one map (consistent but weaker mismatches); and the run test of
+    :func:`scan_stat` over every band, start window and run length (both
+    recording louder only), whose significant runs mark their cells.
     """
     n_ops, nb, nw = z_maps.shape
-    z_each = bonferroni_z(alpha / 2, n_ops * nb * nw)
-    z_comb = bonferroni_z(alpha / 2, nb * nw)
+    z_each = bonferroni_z(alpha / 3, n_ops * nb * nw)
+    z_comb = bonferroni_z(alpha / 3, nb * nw)
     stouffer = z_maps.sum(axis=0) / math.sqrt(n_ops)
     each = np.abs(z_maps) >= z_each
     mask = each.any(axis=0) | (np.abs(stouffer) >= z_comb)
+    runs = scan_stat(z_maps)
+    # one-sided: an event the model lacks adds energy. Two-sided, the model's own chaotic
+    # slap at firing TDC (quieter in the recording by chance over 2-3 windows) flagged a
+    # null trial of the benchmark
+    z_scan = float(norm.isf(alpha / 3 / max(runs.size, 1)))
+    for li, b, w in zip(*np.nonzero(runs >= z_scan)):
+        L = SCAN_LENGTHS[li]
+        mean = runs[li, b, w] / math.sqrt(L)        # the run's mean Stouffer z
+        for k in range(L):
+            ww = (w + k) % nw
+            if stouffer[b, ww] >= 0.5 * mean:      # the cells that carry it, not a noise cell at its end
+                mask[b, ww] = True
     return mask, stouffer, each, z_each, z_comb
 
 
@@ -314,6 +355,7 @@ def find_regions(comparisons: list[Comparison], bands_hz: np.ndarray, edges_deg:
     """Significant mismatch regions, strongest first."""
     z_maps = np.stack([c.z for c in comparisons])
     mask, stouffer, each, _, _ = significance_mask(z_maps, alpha)
+    runs = scan_stat(z_maps)
     nw = mask.shape[1]
     wdeg = float(edges_deg[1] - edges_deg[0])
     labels = op_labels or [str(i) for i in range(len(comparisons))]
@@ -343,10 +385,13 @@ def find_regions(comparisons: list[Comparison], bands_hz: np.ndarray, edges_deg:
         ext = (start * wdeg, (start + length) * wdeg)
         ops = [labels[i] for i in range(len(comparisons)) if any(each[i, bb, ww] for bb, ww in comp)]
         chi2 = float(sum((z_maps[:, bb, ww] ** 2).sum() for bb, ww in comp))
+        cells = set(comp)
+        run_z = max([float(runs[li, bb, ww]) for li, L in enumerate(SCAN_LENGTHS) for bb, ww in comp
+                     if all((bb, (ww + k) % nw) in cells for k in range(L))], default=0.0)
         regions.append(Region(crank_deg=core, extent_deg=ext,
                               band_hz=(float(bands_hz[bs[0]][0]), float(bands_hz[bs[-1]][1])),
                               z_max=float(np.max(np.abs(zs))), sign=sign, n_cells=len(comp),
-                              chi2=chi2, operating_points=ops))
+                              chi2=chi2, operating_points=ops, run_z=run_z))
     regions.sort(key=lambda r: -r.chi2)
     return regions
 
