@@ -30,8 +30,8 @@ a Bonferroni threshold over all cells and operating points, when the
 Stouffer combination over operating points exceeds the threshold over the
 cells of one map (consistent but weaker mismatches), or when it lies in a
 run of 2-3 windows of one band whose summed z over windows and operating
-points is significantly positive (:func:`scan_stat`: a ring at one crank angle). Significant cells are
-grouped into connected regions (adjacent windows, circular over 720 deg, and
+points is significantly positive (:func:`scan_stat`: a ring at one crank
+angle). Significant cells are grouped into connected regions (adjacent windows, circular over 720 deg, and
 adjacent bands).
 
 A per-band scatter feature compares the cycle-to-cycle spread of log energy
@@ -276,8 +276,8 @@ def scan_stat(z_maps: np.ndarray, lengths=SCAN_LENGTHS):
     band: the per-cell tests see each cell at z 2-4 only. Summing z over ``L``
     consecutive windows of one band and over operating points
     (``S = sum z / sqrt(n_ops L)``, N(0, 1) under the null) collects it.
-    Returns ``(S, starts)``: ``S`` (n_lengths, n_bands, n_windows) for the run
-    starting at each window (circular over the cycle).
+    Returns ``S``, shape (n_lengths, n_bands, n_windows): the run of
+    ``lengths[i]`` windows starting at each window (circular over the cycle).
     """
     n_ops = z_maps.shape[0]
     zb = z_maps.sum(axis=0)                    # (n_bands, n_windows)
@@ -292,8 +292,8 @@ def significance_mask(z_maps: np.ndarray, alpha: float):
     ``z_maps``: (n_ops, n_bands, n_windows). ``alpha`` is split in three: the
     per-cell test over all cells of all maps; the Stouffer test over the cells
     of one map (consistent but weaker mismatches); and the run test of
-    :func:`scan_stat` over every band, start window and run length (both
-    recording louder only), whose significant runs mark their cells.
+    :func:`scan_stat` over every band, start window and run length (one-sided:
+    the recording louder), whose significant runs mark the cells that carry them.
     """
     n_ops, nb, nw = z_maps.shape
     z_each = bonferroni_z(alpha / 3, n_ops * nb * nw)
