@@ -31,8 +31,8 @@ Stouffer combination over operating points exceeds the threshold over the
 cells of one map (consistent but weaker mismatches), or when it lies in a
 run of 2-3 windows of one band whose summed z over windows and operating
 points is significantly positive (:func:`scan_stat`: a ring at one crank
-angle). Significant cells are grouped into connected regions (adjacent windows, circular over 720 deg, and
-adjacent bands).
+angle). Significant cells are grouped into connected regions (adjacent
+windows, circular over 720 deg, and adjacent bands).
 
 A per-band scatter feature compares the cycle-to-cycle spread of log energy
 in the recording's loudest windows with the simulation's (the signature of
