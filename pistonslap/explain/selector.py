@@ -76,7 +76,12 @@ class SelectorSettings:
     #: point that measure the objective's roughness for its CI95 (0: none)
     roughness_step: float = 0.003
     screen_ops: int = 1          #: fit operating points the screen runs at (the most central first)
-    filter_grid: int = 12        #: frequencies in a filter candidate's screening grid
+    #: frequencies in a filter candidate's screening grid (log-spaced over the bands; the fit
+    #: refines the best point locally). Filters cost no simulation. At 12 (25 % steps) a
+    #: mount resonance at 6487 Hz, zeta 0.045, started from 6005 Hz and its fit stopped at
+    #: 7112 Hz, so a block mode pinned at its coupling bound won the benchmark trial; at 36
+    #: (10 % steps) it is named, 6482 Hz
+    filter_grid: int = 36
 
 
 @dataclass
