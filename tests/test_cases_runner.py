@@ -296,3 +296,25 @@ def test_workers_are_replaced_after_their_share_of_cases(tmp_path, monkeypatch):
         th.join()
     assert (s.done, s.failed, s.worker_crashes) == (3, 0, 0), s.failures
     assert len(seen) >= 3          # one worker process per case with one case each
+
+
+def test_a_sweep_longer_than_the_workers_share_finishes(tmp_path, monkeypatch):
+    # more cases than workers x WORKER_MAX_CASES, with a limit above 1: the condition under
+    # which ProcessPoolExecutor(max_tasks_per_child=...) stopped replacing its workers on
+    # Python 3.11 (CPython gh-115634) and a 100-case sweep hung after 40 cases
+    import threading
+    from pistonslap.cases import runner
+    monkeypatch.setattr(runner, "WORKER_MAX_CASES", 2)
+    five = OK_STATES + ["  - {name: slap_c4_x3, clearance_factors: [1, 1, 1, 3], "
+                        "operating_points: [[3000, 80]]}"]
+    study = load_study(_study(tmp_path, five))
+    out = {}
+
+    def go():
+        out["s"] = run_cases(expand_study(study), CaseStore(tmp_path / "st"), workers=1, progress=False)
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    th.join(timeout=180)
+    assert not th.is_alive(), "the sweep hung with cases still queued"
+    s = out["s"]
+    assert (s.done, s.failed, s.worker_crashes) == (5, 0, 0), s.failures

@@ -30,7 +30,8 @@ from .store import CaseStore
 from .study import Case, canonical_json
 
 BACKENDS = ("local", "dask", "local-cluster")
-#: cases a local worker process runs before a fresh one replaces it: a bound on whatever a
+#: cases per local worker in one pool (a pool of N workers gets N x this many, then fresh
+#: processes take over; see :func:`_run_pool`): a bound on whatever a
 #: long-lived worker accumulates (its per-process block cache; before
 #: ``CrankTrainModel.close`` every simulation stayed in memory, +0.18 GB per case, and two
 #: workers of a 100-case sweep reached 12 GB each). A new worker costs a few seconds.
@@ -241,12 +242,28 @@ def _run_local(todo: list[Case], workers: int, on_result: Callable) -> int:
 
 
 def _run_pool(cases: list[Case], workers: int, on_result: Callable) -> list[Case]:
+    """Run ``cases`` in pools of fresh workers; returns the cases a dying worker left unfinished.
+
+    Each pool gets at most ``workers * WORKER_MAX_CASES`` cases and is shut down before the
+    next starts, so no worker runs much more than its share (simulations leave memory a
+    process cannot free). Not ``ProcessPoolExecutor(max_tasks_per_child=...)``: on Python
+    3.11-3.13 it stops replacing workers once they reach the limit with cases still queued
+    (CPython gh-115634), and a 100-case sweep hung after 40 with no worker left.
+    """
+    crashed = []
+    per_pool = max(1, workers * WORKER_MAX_CASES)
+    for k in range(0, len(cases), per_pool):
+        crashed += _run_one_pool(cases[k:k + per_pool], workers, on_result)
+    return crashed
+
+
+def _run_one_pool(cases: list[Case], workers: int, on_result: Callable) -> list[Case]:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
     # spawn: workers start clean (no forked solver state), as Dask's workers do
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                               initializer=_worker_init, max_tasks_per_child=WORKER_MAX_CASES)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=mp.get_context("spawn"),
+                               initializer=_worker_init)
     futs = {pool.submit(_run_case_safe, c.case_id, c.content, c.labels): c for c in cases}
     crashed = []
     try:
