@@ -286,7 +286,7 @@ def scan_stat(z_maps: np.ndarray, lengths=SCAN_LENGTHS):
     return out
 
 
-def significance_mask(z_maps: np.ndarray, alpha: float):
+def significance_mask(z_maps: np.ndarray, alpha: float, runs: np.ndarray | None = None):
     """Boolean (n_bands, n_windows) map of significant cells and the two cell thresholds.
 
     ``z_maps``: (n_ops, n_bands, n_windows). ``alpha`` is split in three: the
@@ -301,7 +301,7 @@ def significance_mask(z_maps: np.ndarray, alpha: float):
     stouffer = z_maps.sum(axis=0) / math.sqrt(n_ops)
     each = np.abs(z_maps) >= z_each
     mask = each.any(axis=0) | (np.abs(stouffer) >= z_comb)
-    runs = scan_stat(z_maps)
+    runs = scan_stat(z_maps) if runs is None else runs
     # one-sided: an event the model lacks adds energy. Two-sided, the model's own chaotic
     # slap at firing TDC (quieter in the recording by chance over 2-3 windows) flagged a
     # null trial of the benchmark
@@ -354,8 +354,8 @@ def find_regions(comparisons: list[Comparison], bands_hz: np.ndarray, edges_deg:
                  core_fraction: float = 0.25) -> list[Region]:
     """Significant mismatch regions, strongest first."""
     z_maps = np.stack([c.z for c in comparisons])
-    mask, stouffer, each, _, _ = significance_mask(z_maps, alpha)
     runs = scan_stat(z_maps)
+    mask, stouffer, each, _, _ = significance_mask(z_maps, alpha, runs)
     nw = mask.shape[1]
     wdeg = float(edges_deg[1] - edges_deg[0])
     labels = op_labels or [str(i) for i in range(len(comparisons))]
