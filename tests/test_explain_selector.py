@@ -239,3 +239,39 @@ def test_a_rough_objective_widens_the_profile_ci():
     assert r0 == 0.0 and r > 5.0 and n == n0 + 2      # two extra runs measure it
     assert hi - lo > 1.5 * (hi0 - lo0)
     assert lo < 4.0 < hi
+
+
+def test_no_further_term_is_screened_once_nothing_significant_is_left():
+    # both effects are there, but the caller's locate step says the first term leaves
+    # nothing significant: the second screen (and its cost) is skipped
+    prob = _TwoKnobProblem(k_true=4.0, d_true=4.0, a=0.3, b=0.2)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4))
+    sel.residual_left = lambda comps: False
+    res = sel.select()
+    assert list(res.model) == ["knob"]
+    assert [h["step"] for h in sel.history][-1] == "stop"
+    assert len(sel.screens) == 1
+    calls_one = prob.calls
+    prob2 = _TwoKnobProblem(k_true=4.0, d_true=4.0, a=0.3, b=0.2)
+    sel2 = Selector(prob2, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4))
+    sel2.residual_left = lambda comps: True
+    assert list(sel2.select().model) == ["knob", "dial"]
+    assert prob2.calls > calls_one
+
+
+def test_a_candidate_far_behind_the_first_fit_is_not_fitted():
+    # the dial explains ~1 % of what the knob does: with the default ratio its fit is skipped;
+    # with 0 both are fitted and the knob still wins
+    def run(ratio):
+        prob = _TwoKnobProblem(k_true=4.0, d_true=4.0, a=0.3, b=0.03)
+        sel = Selector(prob, [0], SelectorSettings(max_terms=1, shortlist=2, min_explained=0.0,
+                                                   refine_1d=4, fit_score_ratio=ratio))
+        return sel, sel.select(), prob.calls
+    sel, res, calls = run(0.5)
+    assert list(res.model) == ["knob"]
+    assert [h["candidate"] for h in sel.history if h["step"] == "skip"] == ["dial"]
+    assert [h["model"][-1] for h in sel.history if h["step"] == "try"] == ["knob"]
+    sel0, res0, calls0 = run(0.0)
+    assert list(res0.model) == ["knob"]
+    assert [h["model"][-1] for h in sel0.history if h["step"] == "try"] == ["knob", "dial"]
+    assert calls0 > calls

@@ -79,6 +79,13 @@ def residual_summary(comps) -> float:
     return float(np.mean(r ** 2)) if r.size else float("nan")
 
 
+def _leftover(regions):
+    """The regions that count as unexplained once a model is fitted: significant on
+    their own at some operating point, or spanning more than one cell (a lone Stouffer
+    cell is what a slightly imperfect refit leaves behind)."""
+    return [r for r in regions if r.operating_points or r.n_cells >= 2]
+
+
 def _regions_for(comps, problem: Problem, op_idx, alpha):
     labels = [problem.op_labels[i] for i in op_idx]
     f0 = problem.rec_features[0]
@@ -142,6 +149,8 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         base_fit = selector.evaluate({}, "the model as given")   # gain fitted on the fit ops
         mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
         selector.sig_mask = np.broadcast_to(mask, (len(fit_ops),) + mask.shape)
+        selector.residual_left = lambda comps: bool(
+            _leftover(_regions_for(comps, problem, fit_ops, alpha)) or scatter_significant(comps, alpha))
         if mismatch or scat:
             say("[3/5] name: screening and fitting candidates")
             final = selector.select(base_fit)
@@ -171,10 +180,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             ev["kind"] = cand.kind
             ev["signature"] = cand.signature
             found.append({"physics": name, "parameters": params, "evidence": ev})
-        # a leftover counts as unexplained when it is significant on its own at some
-        # operating point, or spans more than one cell (a lone Stouffer cell is
-        # what a slightly imperfect refit leaves behind)
-        unexplained = [r.to_dict() for r in remaining if r.operating_points or r.n_cells >= 2]
+        unexplained = [r.to_dict() for r in _leftover(remaining)]
         if scat_after:
             bands = problem.rec_features[0].bands_hz
             for b in scat_after:

@@ -82,6 +82,10 @@ class SelectorSettings:
     #: 7112 Hz, so a block mode pinned at its coupling bound won the benchmark trial; at 36
     #: (10 % steps) it is named, 6482 Hz
     filter_grid: int = 36
+    #: a shortlisted model candidate after the first is fitted only when its screen score
+    #: is at least this share of the chi-square drop the best fit so far reaches at the
+    #: screening points (a fit costs simulations at every fit point; 0: fit them all)
+    fit_score_ratio: float = 0.5
 
 
 @dataclass
@@ -124,6 +128,9 @@ class Selector:
         self.screen_seconds = 0.0
         #: chi2 inflation from correlated cells, set from the model as given (:meth:`set_phi`)
         self.phi = 1.0
+        #: ``residual_left(comparisons) -> bool``: is a significant mismatch left at the fit
+        #: points? When given, no further forward step is screened once it says no
+        self.residual_left: Callable | None = None
 
     def set_phi(self, comps) -> float:
         """Effective-sample-size factor of the residual from its lag-1 autocorrelation.
@@ -663,6 +670,14 @@ class Selector:
             return current
         return self.evaluate({**current.model, name: cand.nominal_values()}, f"{name} absent")
 
+    def _screen_drop(self, cur: FitResult, f: FitResult, name: str) -> float:
+        """Effective chi2 drop fit ``f`` (adding ``name``) reaches at the screening points,
+        on the scale of the screen's scores divided by ``phi``."""
+        k = len(self.screen_ops) or len(self.ops)
+        r0 = self.res(self.absent(cur, name).comparisons[:k], name)
+        r1 = self.res(f.comparisons[:k], name)
+        return float(r0 @ r0 - r1 @ r1) / self.phi_of(name)
+
     def _ci_excludes_nominal(self, f: FitResult, name: str) -> bool:
         """True unless some parameter's CI95 holds the value meaning "absent" for all
         of the candidate's parameters (then the data cannot tell it from absent)."""
@@ -683,6 +698,13 @@ class Selector:
         self.history.append({"step": "start", "model": [], "chi2": cur.chi2, "bic": cur.bic})
         rejected: set = set()
         while len(cur.model) < st.max_terms:
+            if cur.model and self.residual_left is not None and not self.residual_left(cur.comparisons):
+                # what the terms so far leave is at the noise floor: a further screen (a grid per
+                # candidate) could only fit noise, and would cost most of a run's simulations
+                self.progress("  nothing significant left at the fit points: no further term")
+                self.history.append({"step": "stop", "model": list(cur.model), "chi2": cur.chi2,
+                                     "bic": cur.bic, "reason": "no significant mismatch left"})
+                break
             rows = self.screen(cur, rejected)
             n_tests = max(len(rows), 1)
             # the screen sees a coarse grid of a response that can be sharp (pin offset,
@@ -700,11 +722,19 @@ class Selector:
                 self.progress("  no candidate's signature matches the remaining residual")
                 break
             fits = []
+            best_drop = 0.0        # effective chi2 drop of the best model fit at the screening points
             for r in short:
                 name = r["candidate"]
+                cand = self.p.library[name]
+                if cand.kind == "model" and best_drop > 0 and \
+                        r["score"] / self.phi < st.fit_score_ratio * best_drop:
+                    self.progress(f"  not fitting {name}: screen score {r['score']:.1f} is under "
+                                  f"{st.fit_score_ratio:g} x the drop a fit already reached")
+                    self.history.append({"step": "skip", "candidate": name, "score": r["score"],
+                                         "best_drop": best_drop * self.phi})
+                    continue
                 self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
                               f"(screen score {r['score']:.1f})")
-                cand = self.p.library[name]
                 rs = r["starts"]
                 if r.get("method") == "grid" and cand.kind == "model" and \
                         list(self.screen_ops) != list(self.ops) and len(rs) > 3:
@@ -726,6 +756,8 @@ class Selector:
                     starts.append({**cur.model, name: {cand.parameters[0].name: cand.parameters[0].nominal}})
                 f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
                 fits.append((f, name))
+                if cand.kind == "model":
+                    best_drop = max(best_drop, self._screen_drop(cur, f, name))
                 self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,
                                      "bic": f.bic, "values": f.model})
             # each fit against its own "absent" reference (same cycles); the largest
