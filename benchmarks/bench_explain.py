@@ -185,14 +185,17 @@ def circular_iou(a, b, period=720.0) -> float:
     return float(np.sum(A & B) / u) if u else 0.0
 
 
-def make_recordings(i, seed, ops, workdir: Path, args):
-    """Simulate the truth model at ``ops``; returns (paths, truth dict)."""
+def make_recordings(i, seed, ops, workdir: Path, args, plan=None):
+    """Simulate the truth model at ``ops``; returns (paths, truth dict).
+
+    ``plan``: (kind, effect, values, rng) instead of :func:`trial_plan`'s for trial ``i``.
+    """
     from pistonslap.engine_model import default_engine
     from pistonslap.engine_model.simulate import simulate
     from pistonslap.explain.features import FeatureSpec
     from pistonslap.explain.library import library_by_name
     from pistonslap.recording import Channel
-    kind, name, values, rng = trial_plan(i, seed)
+    kind, name, values, rng = plan or trial_plan(i, seed)
     eng = default_engine()
     truth = {"kind": kind, "effect": name or "none", "values": values}
     nuis = {"noise_rel": float(rng.uniform(0.02, 0.06)), "gain": float(rng.uniform(0.8, 1.25)),

@@ -275,3 +275,80 @@ def test_a_candidate_far_behind_the_first_fit_is_not_fitted():
     assert list(res0.model) == ["knob"]
     assert [h["model"][-1] for h in sel0.history if h["step"] == "try"] == ["knob", "dial"]
     assert calls0 > calls
+
+
+def test_a_later_step_screens_by_superposition_without_simulating():
+    # two additive effects: the second step's screen predicts the dial's grid from the
+    # first screen's signatures (exact here) and costs no evaluation; the fits still find both
+    def run(mode):
+        prob = _TwoKnobProblem(k_true=4.0, d_true=6.0, a=0.3, b=0.2)
+        sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4,
+                                                   rescreen=mode))
+        return sel, sel.select(), prob.calls
+    sel, res, calls = run("superpose")
+    assert set(res.model) == {"knob", "dial"}
+    assert res.model["dial"]["d"] == pytest.approx(6.0, abs=0.2)
+    second = sel.screens[1]
+    assert [r["method"] for r in second] == ["superposed"]
+    sel_s, res_s, calls_s = run("simulate")
+    assert set(res_s.model) == {"knob", "dial"}
+    assert sel_s.screens[1][0]["method"] == "grid"
+    # the superposed score is the simulated one (the effects add exactly)
+    assert second[0]["score"] == pytest.approx(sel_s.screens[1][0]["score"], rel=1e-6)
+    assert calls < calls_s
+    with pytest.raises(Exception, match="rescreen"):
+        SelectorSettings(rescreen="guess")
+
+
+def test_a_fit_evaluates_its_starts_at_their_exact_values():
+    # a start at 1/3 of the range must be evaluated at that value, not at the value its
+    # rounded unit coordinate maps back to (another simulation where the screen ran one)
+    prob = _AnalyticProblem(x_true=6.3, amp=0.8)
+    seen = []
+    orig = prob.compare
+
+    def spy(models, ops, label=""):
+        seen.extend(m["knob"]["k"] for m in models)
+        return orig(models, ops, label)
+    prob.compare = spy
+    sel = Selector(prob, [0], SelectorSettings(refine_1d=0))
+    starts = [{"knob": {"k": 10.0 / 3.0}}, {"knob": {"k": 20.0 / 3.0}}, {"knob": {"k": 0.0}}]
+    sel.fit(["knob"], starts)
+    assert sorted(seen) == sorted([10.0 / 3.0, 20.0 / 3.0, 0.0])
+
+
+class _Tone(ModelCandidate):
+    name = "tone"
+    kind = "filter"
+    parameters = (Parameter("t", "1", 0.0, 10.0, 0.0),)
+
+
+class _KnobToneProblem(_TwoKnobProblem):
+    """The dial's effect, but as a post-simulation filter ("tone")."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.library = {"knob": _Knob(), "tone": _Tone()}
+        self.knob_values = []
+
+    def _comp(self, model):
+        self.knob_values.append(model.get("knob", {}).get("k"))
+        m = {k: v for k, v in model.items() if k != "tone"}
+        if "tone" in model:
+            m["dial"] = {"d": model["tone"]["t"]}
+        return super()._comp(m)
+
+
+def test_a_filter_on_top_of_a_model_term_holds_that_term():
+    # fitting the filter must not move the (simulated) model term: every evaluation of the
+    # filter's fit sees the knob where the first step left it
+    prob = _KnobToneProblem(k_true=4.0, d_true=6.0, a=0.3, b=0.2)
+    sel = Selector(prob, [0], SelectorSettings(refine_1d=4))
+    first = sel.fit(["knob"], [{"knob": {"k": v}} for v in (2.0, 5.0, 8.0)])
+    k0 = first.model["knob"]["k"]
+    prob.knob_values.clear()
+    f = sel.fit(["knob", "tone"], [{**first.model, "tone": {"t": v}} for v in (2.0, 5.0, 8.0)])
+    assert set(prob.knob_values) == {k0}
+    assert list(f.model) == ["knob", "tone"]
+    assert f.model["tone"]["t"] == pytest.approx(6.0, abs=0.2)
+    assert "tone" in f.ci95 and "knob" not in f.ci95

@@ -11,7 +11,13 @@ The loop (after the toy checks in the project notes):
    coarse spacing); other model physics by one finite-difference probe
    ``u + h`` per parameter, scored by the chi-square drop the best step along
    that signature would give (``(r.s)^2 / s.s``); post-simulation filters
-   on a coarse grid evaluated exactly (no simulation).
+   on a coarse grid evaluated exactly (no simulation). In a later forward
+   step a one-parameter model candidate is screened by superposition
+   (``rescreen``): the residual changes its simulated grid made are added to
+   the current residual, so only the fits simulate; a forward step is not
+   screened at all once nothing significant is left (``residual_left``).
+   After the first fit of a step, a candidate whose screen score is under
+   ``fit_score_ratio`` of the drop that fit reached is not fitted.
 2. **Fit** the shortlisted ones. A one-parameter model candidate (every
    simulated candidate of the library) is fitted on a *surrogate*: the
    starts (probe, an even grid over the bounds, and "absent") are
@@ -86,6 +92,16 @@ class SelectorSettings:
     #: is at least this share of the chi-square drop the best fit so far reaches at the
     #: screening points (a fit costs simulations at every fit point; 0: fit them all)
     fit_score_ratio: float = 0.5
+    #: how a forward step after the first screens a one-parameter model candidate:
+    #: "superpose" adds the residual changes its grid made in the first screen to the
+    #: current residual (no simulation; the fit then simulates); "simulate" runs the grid
+    #: again on the current model
+    rescreen: str = "superpose"
+
+    def __post_init__(self):
+        if self.rescreen not in ("superpose", "simulate"):
+            from ..config import ConfigError
+            raise ConfigError("rescreen", self.rescreen, "'superpose' or 'simulate'")
 
 
 @dataclass
@@ -131,6 +147,9 @@ class Selector:
         #: ``residual_left(comparisons) -> bool``: is a significant mismatch left at the fit
         #: points? When given, no further forward step is screened once it says no
         self.residual_left: Callable | None = None
+        #: per one-parameter model candidate, its simulated screen grid:
+        #: (residual of the model it was screened on, [(u, residual), ...])
+        self._signatures: dict = {}
 
     def set_phi(self, comps) -> float:
         """Effective-sample-size factor of the residual from its lag-1 autocorrelation.
@@ -192,7 +211,10 @@ class Selector:
         return [(n, p) for n in names for p in self.p.library[n].parameters]
 
     def _model_from_u(self, names, base_model, u):
-        model = {n: dict(base_model.get(n, {})) for n in names}
+        """``base_model`` (every term it holds) with the parameters of ``names`` set from ``u``."""
+        model = {n: dict(v) for n, v in base_model.items()}
+        for n in names:
+            model.setdefault(n, {})
         for (n, p), x in zip(self._params(names), u):
             model[n][p.name] = p.from_unit(x)
         return model
@@ -231,9 +253,14 @@ class Selector:
             out = self._fit_1d(names, start_models, label)
             self.fit_seconds += time.perf_counter() - t0
             return out
+        if new.kind == "filter" and any(self.p.library[n].kind == "model" for n in names[:-1]):
+            # a filter on top of model terms: those stay at their warm values (as a
+            # one-parameter refit holds the others), so no fit evaluation simulates;
+            # backward pruning refits the rest
+            names = [n for n in names if self.p.library[n].kind == "filter"]
         starts = [self._u_from_model(names, m) for m in start_models]
         # multiple starts: evaluate them together, refine the best
-        res0 = self.p.compare([self._model_from_u(names, start_models[0], u) for u in starts],
+        res0 = self.p.compare([self._model_from_u(names, m, u) for m, u in zip(start_models, starts)],
                               self.ops, label + " starts")
         chis = [float(np.sum(self.p.residual(c) ** 2)) for c in res0]
         i0 = int(np.argmin(chis))
@@ -319,9 +346,14 @@ class Selector:
         template = {n: dict(v) for n, v in start_models[0].items()}
         pts: dict = {}
 
+        # the starts' own values (a screen grid point, "absent"), not their rounded unit
+        # coordinates mapped back: a value a hair off is another simulation (and, slap
+        # being chaotic, another answer) where the screen has already run the exact one
+        exact: dict = {}
+
         def model_at(u):
             m = {n: dict(v) for n, v in template.items()}
-            m.setdefault(name, {})[par.name] = par.from_unit(u)
+            m.setdefault(name, {})[par.name] = exact.get(u, par.from_unit(u))
             return m
 
         def run(us, tag):
@@ -333,7 +365,13 @@ class Selector:
                     r = self.res(c, name)
                     pts[u] = (r, float(r @ r), c)
 
-        run([par.to_unit(m[name][par.name]) for m in start_models], "starts")
+        start_us = []
+        for m in start_models:
+            v = float(m[name][par.name])
+            u = round(float(min(max(par.to_unit(v), 0.0), 1.0)), 6)
+            exact.setdefault(u, min(max(v, par.lo), par.hi))
+            start_us.append(u)
+        run(start_us, "starts")
         for _ in range(max(self.st.refine_1d, 0)):
             us = np.array(sorted(pts))
             ub = min(pts, key=lambda u: pts[u][1])
@@ -497,9 +535,12 @@ class Selector:
                     grid.append({"frequency_hz": float(f), "damping_ratio": float(d)})
         return grid
 
-    def _grid_row(self, current: FitResult, name: str, pts: list) -> dict:
-        """Screen row of a one-parameter model candidate from ``pts`` = [(u, residual), ...]."""
+    def _grid_row(self, current: FitResult, name: str, pts: list, store: bool = True) -> dict:
+        """Screen row of a one-parameter model candidate from ``pts`` = [(u, residual), ...]
+        (``store``: keep them as the candidate's signature for later superposed screens)."""
         r_ref = self.res(self.absent(current, name).comparisons, name)
+        if store:
+            self._signatures[name] = (r_ref, list(pts))
         chi_ref = float(r_ref @ r_ref)
         pts = sorted(pts, key=lambda t: t[0])
         chis = [float(r @ r) for _, r in pts]
@@ -525,7 +566,7 @@ class Selector:
             return rows
         n = self.st.screen_grid * m
         fine = (np.arange(n) + 0.5) / n
-        top = [r for r in rows if r.get("grid") is not None][:self.st.shortlist]
+        top = [r for r in rows if r.get("grid") is not None and r["method"] == "grid"][:self.st.shortlist]
         models, meta = [], []
         for r in top:
             name = r["candidate"]
@@ -586,7 +627,10 @@ class Selector:
                 rows.append({"candidate": name, "score": chi0_all - chis[i], "start": grid[i],
                              "starts": [grid[i]], "method": "grid"})
             elif cand.n_params == 1 and self.st.screen_grid > 0:
-                grid_models.append((name, cand))
+                if current.model and self.st.rescreen == "superpose" and name in self._signatures:
+                    rows.append(self._superposed_row(current, name))
+                else:
+                    grid_models.append((name, cand))
             else:
                 for par in cand.parameters:
                     base = {p.name: (p.nominal if p.nominal is not None else p.start_value)
@@ -660,6 +704,19 @@ class Selector:
             rows.extend(best.values())
         rows.sort(key=lambda r: -r["score"])
         return rows
+
+    def _superposed_row(self, current: FitResult, name: str) -> dict:
+        """Screen row of ``name`` on ``current`` from its first screen's grid: each grid
+        point's residual change (against the model it was screened on) added to the current
+        residual. Exact for effects that add; a ranking otherwise, which the fit (simulated)
+        then checks."""
+        r0, pts0 = self._signatures[name]
+        r_cur = self.res(self.absent(current, name).comparisons, name)
+        if r_cur.size != r0.size:
+            raise ValueError(f"superposed screen of {name}: residual sizes differ")
+        row = self._grid_row(current, name, [(u, r_cur + (r - r0)) for u, r in pts0], store=False)
+        row["method"] = "superposed"
+        return row
 
     def absent(self, current: FitResult, name: str) -> FitResult:
         """``current`` with candidate ``name`` at its "absent" values, simulated as the
@@ -736,16 +793,17 @@ class Selector:
                 self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
                               f"(screen score {r['score']:.1f})")
                 rs = r["starts"]
-                if r.get("method") == "grid" and cand.kind == "model" and \
-                        list(self.screen_ops) != list(self.ops) and len(rs) > 3:
-                    # the other fit points have not seen the grid: start from the bracket
-                    # around the screen's best point only
+                if cand.kind == "model" and len(rs) > 3 and (
+                        r.get("method") == "superposed" or
+                        (r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))):
+                    # the other fit points have not seen the grid (or no point has seen it on
+                    # the current model): start from the bracket around its best point only
                     i = rs.index(r["start"])
                     i = min(max(i, 1), len(rs) - 2)
                     rs = rs[i - 1:i + 2]
                 starts = [{**cur.model, name: s} for s in rs]
                 if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
-                        and r.get("method") != "grid":
+                        and r.get("method") not in ("grid", "superposed"):
                     # multiple starts over the whole range: slap responses are not smooth
                     # in every parameter, and a local refit can stop at a side minimum
                     par = cand.parameters[0]
