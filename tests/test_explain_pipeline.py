@@ -17,7 +17,7 @@ from pistonslap.engine_model import default_engine          # noqa: E402
 from pistonslap.explain.library import library_by_name      # noqa: E402
 from pistonslap.explain.pipeline import ExplainSettings, explain   # noqa: E402
 from pistonslap.explain.selector import SelectorSettings    # noqa: E402
-from pistonslap.explain.simulator import SimJob, SimSettings, Simulator   # noqa: E402
+from pistonslap.explain.simulator import SimJob, SimSettings, Simulator, job_key   # noqa: E402
 from pistonslap.recording import Channel, Recording         # noqa: E402
 
 SPEED, LOAD, FS = 2000.0, 80.0, 25600.0
@@ -147,3 +147,22 @@ def test_model_physics_recovered(env):
     assert rep["found"] and rep["found"][0]["physics"] == "ignition_timing"
     v = rep["found"][0]["parameters"]["ignition_offset_deg"]["value"]
     assert abs(v - true) <= 1.5
+
+
+def test_a_shorter_run_is_the_start_of_a_longer_one(env, tmp_path):
+    # explain takes the model as given (one kept cycle) from the start of its multi-cycle
+    # reference run instead of simulating it again: checked against a real run
+    eng, st = env["engine"], env["sim"].settings
+    long, short = SimJob(eng, SPEED, LOAD, 2, 0), SimJob(eng, SPEED, LOAD, 1, 0)
+    derived = Simulator(st, workers=1, cache_dir=tmp_path)
+    derived._store(job_key(long, st), env["sim"]._load(job_key(long, st)))   # the fixture's run
+    assert derived.derive_prefix(long, short)
+    assert not derived.derive_prefix(long, short)          # already there
+    got = derived.run([short])[0]
+    assert derived.n_run == 0
+    real = Simulator(st, workers=1).run([short])[0]
+    for name in ("accel", "tacho", "pressure_1", "crank_angle"):
+        assert got[name].data.shape == real[name].data.shape
+        np.testing.assert_allclose(got[name].data, real[name].data, rtol=0, atol=1e-9 * np.abs(real[name].data).max())
+    varied = eng.with_overrides({"combustion.cov_peak_pressure": 0.02})
+    assert not derived.derive_prefix(SimJob(varied, SPEED, LOAD, 2, 0), SimJob(varied, SPEED, LOAD, 1, 0))

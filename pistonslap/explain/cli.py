@@ -24,7 +24,8 @@ def register(subparsers):
     p.add_argument("--cycles", type=int, default=1,
                    help="engine cycles kept per model simulation, after one warm-up cycle (default 1)")
     p.add_argument("--step-s", type=float, default=None,
-                   help="solver step of the model simulations, s (default: simulate's)")
+                   help="solver step of the model simulations, s (default: 4 steps per output "
+                        "sample, 9.77 us at 25.6 kHz)")
     p.add_argument("--workers", type=int, default=2, help="simulation processes (default 2)")
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="simulation cache folder (default: DIR/sim_cache)")

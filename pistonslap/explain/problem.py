@@ -77,6 +77,11 @@ class Problem:
         jobs = [SimJob(self.engine, self.recordings[o].speed_rpm, self.recordings[o].load_Nm,
                        max(int(cycles), 2), self.simulator.settings.seed) for o in ops]
         recs = self.simulator.run(jobs, label=label)
+        if jobs and self.cycles_for({}) < jobs[0].cycles:
+            # the model as given over fewer cycles is the start of these runs: no simulation
+            for j in jobs:
+                self.simulator.derive_prefix(j, SimJob(j.engine, j.speed_rpm, j.load_Nm,
+                                                       self.cycles_for({}), j.seed))
         for o, r in zip(ops, recs):
             f = align(r, self.spec)
             self.ref_features[o] = f

@@ -28,6 +28,15 @@ KEEP_CHANNELS = ("accel", "tacho", "pressure_1", "crank_angle")
 _CACHE_VERSION = 3
 #: model runs: the cycles used start half a cycle into the run (see :func:`_run_job`)
 CYCLE_PHASE_DEG = 360.0
+#: explain's default solver step: 4 steps per output sample (9.77 us at 25.6 kHz), half
+#: simulate's default. Measured (session 8, 3sfe_sweep block, 2000 rpm / 80 N m, 3 cycles):
+#: 12.3 CPU s per run against 16.1 at 8 steps (2 steps: 11.1, 1 step: 10.4); on the rig's
+#: nine calibration points explain names the same pin offset at 4 steps as at 8 (0.833 mm;
+#: the rig's is 0.8 mm). The per-cell z of the model as given moves by a mean square of
+#: 0.6-1.1 between 4 and 8 steps - slap is chaotic in its inputs - and its chi2 against the
+#: rig recordings is lower at 4 (2841 / 1642 / 2815 against 3281 / 1772 / 3594 for the
+#: model as given, a pin offset, a clearance change at two points)
+STEPS_PER_SAMPLE = 4
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,8 @@ class SimSettings:
 
     ``block`` is a block YAML path or bundled name (the flexible block is
     needed for an ``accel`` channel); ``None`` uses the simulate default.
+    ``step_s`` is the solver step, s; ``None``: :data:`STEPS_PER_SAMPLE` steps
+    per output sample (:attr:`solver_step_s`).
     """
     cycles: int = 1
     warmup_cycles: int = 1
@@ -43,6 +54,10 @@ class SimSettings:
     block: str | None = None
     step_s: float | None = None
     seed: int = 0
+
+    @property
+    def solver_step_s(self) -> float:
+        return float(self.step_s) if self.step_s is not None else 1.0 / (STEPS_PER_SAMPLE * self.fs)
 
 
 @dataclass(frozen=True)
@@ -63,7 +78,7 @@ def job_key(job: SimJob, st: SimSettings) -> str:
     payload = {"v": _CACHE_VERSION, "engine": _engine_mapping(job.engine),
                "speed_rpm": float(job.speed_rpm), "load_Nm": float(job.load_Nm),
                "cycles": int(job.cycles), "warmup": int(st.warmup_cycles), "fs": float(st.fs),
-               "block": block_identity(st.block), "step_s": st.step_s, "seed": int(job.seed)}
+               "block": block_identity(st.block), "step_s": st.solver_step_s, "seed": int(job.seed)}
     text = json.dumps(payload, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
@@ -147,8 +162,7 @@ def _run_job(engine_map: dict, speed: float, load: float, cycles: int, seed: int
     blk = _block(st.block, eng)
     if blk is not None:
         kw["block"] = blk
-    if st.step_s is not None:
-        kw["step_s"] = st.step_s
+    kw["step_s"] = st.solver_step_s
     t0 = time.perf_counter()
     rec = simulate(eng, float(speed), float(load), **kw)
     out = {"_elapsed_s": time.perf_counter() - t0, "_speed_rpm": rec.speed_rpm,
@@ -250,6 +264,37 @@ class Simulator:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
+
+    def derive_prefix(self, long: SimJob, short: SimJob) -> bool:
+        """Store ``short``'s result as the start of ``long``'s run, without simulating.
+
+        A run is the same up to where it stops: ``short`` (fewer cycles, all else equal)
+        is the first part of ``long``. Only for a cycle-to-cycle deterministic engine
+        (no combustion variation: the pressure trace of a run repeats after its last
+        cycle, so with variation the last cycle's draws differ). Returns True when
+        ``short`` was stored (False: ``long`` not at hand, ``short`` already is, or the
+        engine varies).
+        """
+        st = self.settings
+        if short.cycles >= long.cycles or (short.engine, short.speed_rpm, short.load_Nm, short.seed) != \
+                (long.engine, long.speed_rpm, long.load_Nm, long.seed):
+            raise ValueError("derive_prefix: short must be long with fewer cycles")
+        if float(getattr(short.engine.combustion, "cov_peak_pressure", 0.0)) != 0.0:
+            return False
+        ks = job_key(short, st)
+        if self._load(ks) is not None:
+            return False
+        d = self._load(job_key(long, st))
+        if d is None:
+            return False
+        t_run = (int(short.cycles) + 1) * 120.0 / float(d["_speed_rpm"])   # see _run_job: one more cycle
+        out = {k: v for k, v in d.items() if k.startswith("_")}
+        out["_elapsed_s"] = 0.0
+        for n, v in d.items():
+            if not n.startswith("_"):
+                out[n] = (np.asarray(v[0])[:int(round(t_run * float(v[1])))].copy(), v[1], v[2], v[3])
+        self._store(ks, out)
+        return True
 
     def run(self, jobs: list[SimJob], label: str = "") -> list:
         """Recordings for ``jobs`` (same order); cached ones are not rerun."""
