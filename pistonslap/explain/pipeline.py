@@ -11,12 +11,13 @@ held-out points used only to show the improvement.
 
 Cost (simulations are nearly all of it): one reference run of the model as
 given per operating point (``reference_cycles`` cycles: the model's own
-cycle-to-cycle scatter), one run of the model as given per point, a
-4-point grid per one-parameter candidate at the screening point, then for
-each shortlisted candidate its bracket and a few surrogate-guided
-confirmations per fit point, and the final model at every point. Every run
-is cached by content (``cache_dir``), so a rerun costs nothing for what it
-has seen.
+cycle-to-cycle scatter; the one-cycle run of the model as given is its
+start, not simulated again), a 4-point grid per one-parameter candidate at
+the screening point (the shortlist's refined), then for each fitted
+candidate its bracket and a few surrogate-guided confirmations per fit
+point, later forward steps screened by superposition (no simulation), and
+the final model at every held-out point. Every run is cached by content
+(``cache_dir``), so a rerun costs nothing for what it has seen.
 """
 from __future__ import annotations
 
