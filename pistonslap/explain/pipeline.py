@@ -175,7 +175,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                       for p in cand.parameters}
             ev = dict(getattr(selector, "evidence", {}).get(name, {}))
             ev = {k: float(v) for k, v in ev.items()}
-            prof = getattr(final, "profile", None)
+            prof = final.profile
             if prof and name == list(model)[-1]:
                 ev["profile"] = _jsonable(prof)
             ev["kind"] = cand.kind

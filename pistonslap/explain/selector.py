@@ -117,11 +117,27 @@ class FitResult:
 
     #: variance inflation of chi2 from correlated neighbouring cells (1 = independent)
     phi: float = 1.0
+    #: a one-parameter fit's profile for the report: ``u`` (unit coordinates), ``chi2``,
+    #: ``values`` and ``roughness_chi2``; None for other fits
+    profile: dict | None = None
+    #: what :meth:`Selector.widen_ci` needs to extend a one-parameter fit's profile
+    profile_state: "_ProfileState | None" = field(default=None, repr=False, compare=False)
 
     @property
     def bic(self) -> float:
         """BIC on the effective scale: ``chi2/phi + k ln(n/phi)``."""
         return self.chi2 / self.phi + self.k * math.log(max(self.n / self.phi, 2.0))
+
+
+@dataclass
+class _ProfileState:
+    """A one-parameter fit's evaluated points and how to evaluate more (for widen_ci)."""
+    name: str                    #: the candidate whose parameter was fitted
+    par: object                  #: its Parameter
+    pts: dict                    #: {unit coordinate: (residual, chi2, comparisons)}
+    run: Callable                #: run(list of unit coordinates, tag): evaluates into ``pts``
+    ub: float                    #: the best unit coordinate
+    masked: FitResult            #: the fit on the candidate's own significance mask
 
 
 class Selector:
@@ -403,7 +419,7 @@ class Selector:
         out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
                        "roughness_chi2": 0.0,
                        "values": [par.from_unit(u) for u in us]}
-        out._profile_state = (name, par, pts, run, ub, masked)
+        out.profile_state = _ProfileState(name, par, pts, run, ub, masked)
         return out
 
     def widen_ci(self, f: FitResult, name: str) -> float:
@@ -418,11 +434,11 @@ class Selector:
         such values is uncertain by ``sqrt(2) s_r``, so ``1.96 sqrt(2) s_r`` joins the
         threshold. Run for the term being added only (two simulations per fit point).
         """
-        state = getattr(f, "_profile_state", None)
+        state = f.profile_state
         d = float(self.st.roughness_step)
-        if state is None or d <= 0 or state[0] != name:
+        if state is None or d <= 0 or state.name != name:
             return 0.0
-        _, par, pts, run, ub, masked = state
+        par, pts, run, ub, masked = state.par, state.pts, state.run, state.ub, state.masked
         run([ub - d, ub + d], "roughness")
         near = [pts[u][1] for u in pts if abs(u - ub) <= d * 1.001]
         rough = float(np.std(near, ddof=1)) if len(near) >= 2 else 0.0
