@@ -241,6 +241,30 @@ def test_a_rough_objective_widens_the_profile_ci():
     assert lo < 4.0 < hi
 
 
+class _TwoValleyProblem(_AnalyticProblem):
+    """A chaotic objective's picture: a second valley at x = 7.5, a hair shallower."""
+
+    def _comp(self, model):
+        c = super()._comp(model)
+        x = model.get("knob", {}).get("k", 0.0)
+        d = min(abs(x - self.x_true), abs(x - 7.5) + 0.02)
+        c.z = (self.amp * d * self.shape + self.noise)[None, :]
+        return c
+
+
+def test_the_profile_ci_keeps_another_valley_the_data_do_not_rule_out():
+    prob = _TwoValleyProblem(x_true=3.75, amp=0.5)
+    sel = Selector(prob, [0], SelectorSettings(refine_1d=4))
+    f = sel.fit(["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
+    assert f.model["knob"]["k"] == pytest.approx(3.75, abs=0.05)
+    lo, hi = f.ci95["knob"]["k"]
+    assert lo < 3.75 and hi >= 7.5      # x = 7.5 fits within chi2_min + 3.84
+    # a single valley keeps its local interval
+    f1 = Selector(_AnalyticProblem(x_true=4.0, amp=0.5), [0], SelectorSettings(refine_1d=4)).fit(
+        ["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
+    assert f1.ci95["knob"]["k"][1] < 5.0
+
+
 def test_no_further_term_is_screened_once_nothing_significant_is_left():
     # both effects are there, but the caller's locate step says the first term leaves
     # nothing significant: the second screen (and its cost) is skipped

@@ -515,7 +515,11 @@ class Selector:
             a -= 1
         while b < grid.size - 1 and chi[b + 1] <= limit:
             b += 1
-        return float(grid[a]), float(grid[b])
+        lo, hi = float(grid[a]), float(grid[b])
+        # a chaotic objective can have another valley, apart from the best point's, that
+        # the data do not rule out: every evaluated point under the limit stays inside
+        inside = [float(u) for u in us if pts[u][1] <= limit]
+        return min([lo] + inside), max([hi] + inside)
 
     def _ci95(self, names, u, res: FitResult) -> dict:
         if res.jac is None or res.jac.size == 0:
