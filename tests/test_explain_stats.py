@@ -192,6 +192,22 @@ def test_choose_fit_ops_spreads():
     assert len({s for s, _ in chosen}) >= 2 and len({l for _, l in chosen}) >= 2
 
 
+def test_fit_ops_start_where_the_located_mismatch_is_largest():
+    from types import SimpleNamespace
+    from pistonslap.explain.pipeline import mismatch_weight
+    ops = [(s, l) for s in (1500, 2000, 3000) for l in (50, 80, 110)]
+    mask = np.zeros((2, 4), bool)
+    mask[1, 2] = True
+    # the mismatch is at 3000 rpm 110 N m (index 8): z 5 there, noise elsewhere
+    comps = [SimpleNamespace(z=np.where(mask, 5.0 if i == 8 else 1.2, 0.3), scatter_z=np.ones(3))
+             for i in range(len(ops))]
+    w = mismatch_weight(comps, mask)
+    assert np.argmax(w) == 8 and w[8] == pytest.approx(24.0)
+    idx = choose_fit_ops(ops, 3, w)
+    assert idx[0] == 8 and len(set(idx)) == 3
+    assert choose_fit_ops(ops, 3, np.zeros(9)) == choose_fit_ops(ops, 3)   # nothing located: geometry
+
+
 def test_model_spread_is_the_per_cycle_variance_and_widens_sigma():
     from pistonslap.explain.features import Aligned
     from pistonslap.explain.locate import model_spread

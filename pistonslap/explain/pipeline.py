@@ -36,7 +36,7 @@ from .problem import Problem
 from .selector import Selector, SelectorSettings
 from .simulator import SimSettings, Simulator
 
-__all__ = ["ExplainSettings", "explain", "choose_fit_ops", "residual_summary"]
+__all__ = ["ExplainSettings", "explain", "choose_fit_ops", "mismatch_weight", "residual_summary"]
 
 
 @dataclass(frozen=True)
@@ -53,12 +53,14 @@ class ExplainSettings:
     reference_cycles: int = 3
 
 
-def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int) -> list[int]:
+def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int, weight=None) -> list[int]:
     """Indices of ``n_fit`` operating points spread over (speed, load).
 
-    Start from the point nearest the centroid, then add the point farthest
-    from those chosen (normalised speed and load). The first index returned
-    is the central point (the screening point); the rest follow in order.
+    Start from the point with the largest ``weight`` (explain passes the located
+    mismatch's excess chi2 per point: fit where the disagreement is) or, without
+    weights or when none is positive, the point nearest the centroid; then add
+    the point farthest from those chosen (normalised speed and load). The first
+    index returned is the screening point; the rest follow in order.
     """
     a = np.asarray(ops, float)
     if len(a) == 0:
@@ -66,12 +68,27 @@ def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int) -> list[int]:
     span = np.ptp(a, axis=0)
     span[span == 0] = 1.0
     x = (a - a.mean(axis=0)) / span
-    chosen = [int(np.argmin(np.sum(x ** 2, axis=1)))]
+    w = None if weight is None else np.asarray(weight, float)
+    if w is not None and w.shape == (len(a),) and np.nanmax(w) > 0:
+        chosen = [int(np.nanargmax(w))]
+    else:
+        chosen = [int(np.argmin(np.sum(x ** 2, axis=1)))]
     while len(chosen) < min(n_fit, len(a)):
         d = np.min(np.stack([np.sum((x - x[c]) ** 2, axis=1) for c in chosen]), axis=0)
         d[chosen] = -1
         chosen.append(int(np.argmax(d)))
     return chosen[:1] + sorted(chosen[1:])
+
+
+def mismatch_weight(comps, mask) -> np.ndarray:
+    """Per operating point, the located mismatch's excess chi2: ``sum z^2 - n`` over the
+    significant cells ``mask`` (n_bands, n_windows), plus the scatter features' excess."""
+    out = []
+    for c in comps:
+        cells = float(np.sum(c.z[mask] ** 2) - mask.sum()) if mask.any() else 0.0
+        sz = np.asarray(c.scatter_z, float)
+        out.append(cells + float(np.sum(sz ** 2) - sz.size))
+    return np.array(out)
 
 
 def residual_summary(comps) -> float:
@@ -123,11 +140,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         n = len(recordings)
         ops = [(r.speed_rpm, r.load_Nm) for r in recordings]
         n_fit = st.n_fit or max(1, math.ceil(n / 3))
-        fit_ops = choose_fit_ops(ops, n_fit)
-        held = [i for i in range(n) if i not in fit_ops]
         all_ops = list(range(n))
-        say(f"      fit on {', '.join(problem.op_labels[i] for i in fit_ops)}; "
-            f"{len(held)} held out")
 
         say("[2/5] locate: simulating the model as given")
         t0 = time.perf_counter()
@@ -145,10 +158,16 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         say(f"      {len(mismatch)} significant region(s); scatter differs in "
             f"{len(scat)} band(s)")
 
+        mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
+        # fit where the located mismatch is largest, spread over (speed, load); hold out the rest
+        fit_ops = choose_fit_ops(ops, n_fit, mismatch_weight(base_all, mask) if (mismatch or scat)
+                                 else None)
+        held = [i for i in range(n) if i not in fit_ops]
+        say(f"      fit on {', '.join(problem.op_labels[i] for i in fit_ops)}; "
+            f"{len(held)} held out")
         selector = Selector(problem, fit_ops, st.selector, progress=say)
         selector.set_phi(base_all)
         base_fit = selector.evaluate({}, "the model as given")   # gain fitted on the fit ops
-        mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
         selector.sig_mask = np.broadcast_to(mask, (len(fit_ops),) + mask.shape)
         selector.residual_left = lambda comps: bool(
             _leftover(_regions_for(comps, problem, fit_ops, alpha)) or scatter_significant(comps, alpha))
