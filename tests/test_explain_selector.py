@@ -14,7 +14,7 @@ from scipy.stats import chi2 as chi2_dist
 
 from pistonslap.explain.library import ModelCandidate, Parameter
 from pistonslap.explain.locate import Comparison
-from pistonslap.explain.selector import Selector, SelectorSettings
+from pistonslap.explain.selector import Selector, SelectorSettings, prefer_simpler
 
 
 class _Knob(ModelCandidate):
@@ -376,3 +376,17 @@ def test_a_filter_on_top_of_a_model_term_holds_that_term():
     assert list(f.model) == ["knob", "tone"]
     assert f.model["tone"]["t"] == pytest.approx(6.0, abs=0.2)
     assert "tone" in f.ci95 and "knob" not in f.ci95
+
+
+def test_a_tie_in_bic_goes_to_the_candidate_with_fewer_parameters():
+    # (effective delta BIC, n_params): a 3-parameter fit 0.2 better than a 2-parameter one
+    assert prefer_simpler([(-33.6, 3), (-33.4, 2), (-5.0, 1)], 2.0) == 1
+    assert prefer_simpler([(-33.6, 3), (-33.4, 2)], 0.0) == 0      # no tie allowed
+    assert prefer_simpler([(-40.0, 3), (-33.4, 2)], 2.0) == 0      # clearly better: kept
+    assert prefer_simpler([(-10.0, 1), (-11.0, 1)], 2.0) == 1      # same size: the lower
+
+
+def test_bic_tie_is_checked():
+    from pistonslap.config import ConfigError
+    with pytest.raises(ConfigError, match="bic_tie"):
+        SelectorSettings(bic_tie=-1)

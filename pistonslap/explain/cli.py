@@ -73,6 +73,10 @@ def _run(args) -> int:
         vals = ", ".join(f"{k} = {v['value']:.4g} {v['unit']} (CI95 {v['ci95'][0]:.4g}..{v['ci95'][1]:.4g})"
                          for k, v in f["parameters"].items())
         print(f"  found {f['physics']}: {vals}")
+        tied = f["evidence"].get("tied_with") or {}
+        if tied:
+            print("    fits about as well (effective BIC within the tie, more parameters): "
+                  + ", ".join(f"{n} ({d:+.1f})" for n, d in tied.items()))
     for u in rep["unexplained"]:
         print(f"  unexplained: crank {u['crank_deg'][0]:g}-{u['crank_deg'][1]:g} deg, "
               f"band {u['band_hz'][0]:g}-{u['band_hz'][1]:g} Hz")

@@ -5,9 +5,12 @@ points and returns the report as a plain dict (written by :mod:`.report`).
 It never reads ``/truth``: recordings are read with
 :meth:`pistonslap.recording.Recording.read`.
 
-Operating points are split into a fit subset (spread over speed and load by
-farthest-point sampling, the most central first: the screening point) and
-held-out points used only to show the improvement.
+Operating points are split into a fit subset and held-out points used only
+to show the improvement. Once the model as given is compared, the point with
+the largest located mismatch (excess chi2 on the significant cells) is the
+first fit point and the screening point; the others are added by
+farthest-point sampling over speed and load. With nothing located the most
+central point comes first.
 
 Cost (simulations are nearly all of it): one reference run of the model as
 given per operating point (``reference_cycles`` cycles: the model's own
@@ -193,7 +196,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                                "ci95": [float(x) for x in ci.get(p.name, [vals[p.name]] * 2)]}
                       for p in cand.parameters}
             ev = dict(getattr(selector, "evidence", {}).get(name, {}))
-            ev = {k: float(v) for k, v in ev.items()}
+            ev = {k: (dict(v) if isinstance(v, dict) else float(v)) for k, v in ev.items()}
             prof = final.profile
             if prof and name == list(model)[-1]:
                 ev["profile"] = _jsonable(prof)

@@ -81,7 +81,7 @@ class SelectorSettings:
     #: unit-coordinate offset of the two extra runs either side of a one-parameter fit's best
     #: point that measure the objective's roughness for its CI95 (0: none)
     roughness_step: float = 0.003
-    screen_ops: int = 1          #: fit operating points the screen runs at (the most central first)
+    screen_ops: int = 1          #: fit operating points the screen runs at (the first fit point first)
     #: frequencies in a filter candidate's screening grid (log-spaced over the bands; the fit
     #: refines the best point locally). Filters cost no simulation. At 12 (25 % steps) a
     #: mount resonance at 6487 Hz, zeta 0.045, started from 6005 Hz and its fit stopped at
@@ -97,11 +97,18 @@ class SelectorSettings:
     #: current residual (no simulation; the fit then simulates); "simulate" runs the grid
     #: again on the current model
     rescreen: str = "superpose"
+    #: effective BIC within which fits of a forward step count as tied; of tied ones the one
+    #: with the fewest parameters is added (a BIC difference under 2 is no evidence either
+    #: way; Kass and Raftery 1995). A mount resonance at 8335 Hz was named a block mode, its
+    #: extra coupling parameter at its bound, by 0.2 (benchmark seed 11, trial 12)
+    bic_tie: float = 2.0
 
     def __post_init__(self):
+        from ..config import ConfigError
         if self.rescreen not in ("superpose", "simulate"):
-            from ..config import ConfigError
             raise ConfigError("rescreen", self.rescreen, "'superpose' or 'simulate'")
+        if not (isinstance(self.bic_tie, (int, float)) and self.bic_tie >= 0):
+            raise ConfigError("bic_tie", self.bic_tie, "a number >= 0")
 
 
 @dataclass
@@ -138,6 +145,14 @@ class _ProfileState:
     run: Callable                #: run(list of unit coordinates, tag): evaluates into ``pts``
     ub: float                    #: the best unit coordinate
     masked: FitResult            #: the fit on the candidate's own significance mask
+
+
+def prefer_simpler(scores, tie: float) -> int:
+    """Index of the choice among ``scores`` = [(effective delta BIC, n_params), ...]: of
+    those within ``tie`` of the lowest delta BIC, the fewest parameters, then the lowest."""
+    best = min(d for d, _ in scores)
+    tied = [i for i, (d, _) in enumerate(scores) if d <= best + tie]
+    return min(tied, key=lambda i: (scores[i][1], scores[i][0]))
 
 
 class Selector:
@@ -847,7 +862,13 @@ class Selector:
                 k_ = self.p.library[name_].n_params
                 n_ = self.res(f_.comparisons, name_).size / self.phi_of(name_)
                 scored.append((-drop_ + k_ * math.log(max(n_, 2.0)), f_, name_, ref_, drop_))
-            d_bic, f, name, ref, drop = min(scored, key=lambda t: t[0])
+            pick = prefer_simpler([(t[0], self.p.library[t[2]].n_params) for t in scored], st.bic_tie)
+            d_bic, f, name, ref, drop = scored[pick]
+            tied = [(t[2], t[0] - d_bic) for i, t in enumerate(scored)
+                    if i != pick and t[0] <= min(u[0] for u in scored) + st.bic_tie]
+            if tied:
+                self.history.append({"step": "tie", "candidate": name, "tied": [n for n, _ in tied],
+                                     "delta_bic": [float(d) for _, d in tied]})
             k_new = self.p.library[name].n_params
             thr = self.lr_threshold(k_new, n_tests)
             self.widen_ci(f, name)
@@ -870,6 +891,7 @@ class Selector:
             self.progress(f"  added {name}: LR drop {drop:.1f} (threshold {thr:.1f}), "
                           f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
             f.evidence_step = {"delta_bic": d_bic, "explained": explained,
+                               "tied_with": {n: float(d) for n, d in tied},
                                "lr_chi2_drop": drop, "lr_threshold": thr,
                                "tests": n_tests, "chi2_inflation_phi": self.phi,
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
