@@ -1,6 +1,8 @@
 """Unit tests of explain's pure signal/statistics parts on cheap synthetic signals."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -73,7 +75,6 @@ def test_run_test_finds_a_ring_the_cell_tests_miss():
     # one-sided: the same run quieter than the model is left to the cell tests
     mask_neg, *_ = significance_mask(-z, 0.01)
     assert not mask_neg.any()
-    from types import SimpleNamespace
     comps = [SimpleNamespace(z=z[i], excess=np.where(z[i] > 1, 1.0, 0.0)) for i in range(2)]
     regs = find_regions(comps, np.array([[400.0 * 2 ** b, 800.0 * 2 ** b] for b in range(5)]),
                         np.arange(73) * 10.0)
@@ -193,14 +194,17 @@ def test_choose_fit_ops_spreads():
 
 
 def test_fit_ops_start_where_the_located_mismatch_is_largest():
-    from types import SimpleNamespace
     from pistonslap.explain.pipeline import mismatch_weight
     ops = [(s, l) for s in (1500, 2000, 3000) for l in (50, 80, 110)]
     mask = np.zeros((2, 4), bool)
     mask[1, 2] = True
     # the mismatch is at 3000 rpm 110 N m (index 8): z 5 there, noise elsewhere
-    comps = [SimpleNamespace(z=np.where(mask, 5.0 if i == 8 else 1.2, 0.3), scatter_z=np.ones(3))
-             for i in range(len(ops))]
+    from pistonslap.explain.locate import Comparison
+    zero = np.zeros((2, 4))
+    comps = [Comparison(f_rec=zero, f_model=zero, sigma=zero + 1,
+                        z=np.where(mask, 5.0 if i == 8 else 1.2, 0.3), excess=zero,
+                        noise=np.zeros(2), scatter_z=np.ones(3), scatter_rec=np.zeros(3),
+                        scatter_model=np.zeros(3), gain=1.0) for i in range(len(ops))]
     w = mismatch_weight(comps, mask)
     assert np.argmax(w) == 8 and w[8] == pytest.approx(24.0)
     idx = choose_fit_ops(ops, 3, w)

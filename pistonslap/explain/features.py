@@ -23,7 +23,7 @@ import numpy as np
 
 from ..config import ConfigError, PistonslapError
 
-__all__ = ["FeatureSpec", "Aligned", "align", "DEFAULT_BANDS_HZ"]
+__all__ = ["FeatureSpec", "Aligned", "align", "pressure_peaks", "DEFAULT_BANDS_HZ"]
 
 #: Octave filter bank from the seed's 400 Hz lower edge up to the accelerometer band.
 DEFAULT_BANDS_HZ = ((400.0, 800.0), (800.0, 1600.0), (1600.0, 3200.0), (3200.0, 6400.0),
@@ -112,6 +112,10 @@ class Aligned:
     load_Nm: float
     firing_method: str = ""
     notes: list = field(default_factory=list)
+    #: per cycle, cylinder 1's peak pressure (Pa) and its crank angle (deg after firing
+    #: TDC), shape (n_cycles,); None without a ``pressure_1`` channel
+    pressure_peak_Pa: np.ndarray | None = None
+    pressure_peak_deg: np.ndarray | None = None
 
     @property
     def n_cycles(self) -> int:
@@ -179,6 +183,7 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     x = accel.data
     lo, hi = spec.common_band_hz
     hi = min(hi, 0.45 * accel.fs)
+    m = 0      # samples of periodic extension added at each end (simulations only)
     if "crank_angle" in rec and rec["crank_angle"].fs == accel.fs:
         # a simulation knows its crank angle exactly (an ideal encoder). explain's model
         # runs carry half a cycle of run before and after the cycles used (cycles start at
@@ -211,10 +216,50 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
         # window means of a cubic interpolant can dip below 0 next to a spike
         energies.append(np.maximum(vals.reshape(n_c, nw, spc // nw).mean(axis=2), 0.0))
     energy = np.stack(energies)
+    p_peak = p_deg = None
+    if "pressure_1" in rec and rec["pressure_1"].fs == accel.fs:
+        p = np.asarray(rec["pressure_1"].data, float)
+        if m and p.size + 2 * m == x.size:
+            p = np.concatenate([p[-m:], p, p[:m]])
+        if p.size == x.size:
+            p_c = map_coordinates(p, coords, order=1, mode="nearest").reshape(n_c, spc)
+            p_peak, p_deg = pressure_peaks(p_c, crank_deg)
     return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,
                    energy=energy, crank_deg=crank_deg, envelope_cycles=env_cycles,
                    speed_rpm=float(rec.speed_rpm), load_Nm=float(rec.load_Nm),
-                   firing_method=method, notes=[note])
+                   firing_method=method, notes=[note], pressure_peak_Pa=p_peak,
+                   pressure_peak_deg=p_deg)
+
+
+def pressure_peaks(p_cycles: np.ndarray, crank_deg: np.ndarray, window_deg=(-60.0, 120.0)):
+    """Peak pressure and its crank angle per cycle, around cylinder 1's firing TDC.
+
+    Parameters
+    ----------
+    p_cycles : ndarray, shape (n_cycles, n)
+        Cylinder pressure (Pa) on the crank-angle grid ``crank_deg`` (deg, 0 = firing TDC).
+    window_deg : (before, after)
+        Crank angles (deg, relative to firing TDC, wrapping over 720) searched for the peak.
+
+    Returns
+    -------
+    peak_Pa, peak_deg : ndarray, shape (n_cycles,)
+        The peak (Pa) and its angle (deg after firing TDC; parabolic refinement between
+        grid points).
+    """
+    rel = (np.asarray(crank_deg, float) + 360.0) % 720.0 - 360.0     # (-360, 360]
+    idx = np.flatnonzero((rel >= window_deg[0]) & (rel <= window_deg[1]))
+    idx = idx[np.argsort(rel[idx])]
+    seg = np.asarray(p_cycles, float)[:, idx]
+    k = np.clip(np.argmax(seg, axis=1), 1, idx.size - 2)
+    rows = np.arange(seg.shape[0])
+    y0, y1, y2 = seg[rows, k - 1], seg[rows, k], seg[rows, k + 1]
+    den = y0 - 2 * y1 + y2
+    d = np.where(np.abs(den) > 0, 0.5 * (y0 - y2) / np.where(den == 0, 1.0, den), 0.0)
+    d = np.clip(d, -0.5, 0.5)
+    step = 720.0 / np.asarray(crank_deg).size
+    peak = y1 - 0.25 * (y0 - y2) * d
+    return peak, rel[idx][k] + d * step
 
 
 def _encoder_times(crank_deg: np.ndarray, fs: float, spc: int, phase_deg: float = 0.0):

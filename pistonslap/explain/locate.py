@@ -50,7 +50,7 @@ from scipy.stats import norm
 from .features import Aligned
 
 __all__ = ["CompareSettings", "Comparison", "compare_all", "bonferroni_z", "find_regions",
-           "Region", "model_spread", "scan_stat"]
+           "Region", "model_spread", "scan_stat", "pressure_significant"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,15 @@ class CompareSettings:
     #: yardstick is already wide enough), while broad real effects (pin offset 1.1 mm)
     #: pushed it past 1.5 and hid themselves: so it is a diagnostic by default
     empirical_null_max: float = 1.0
+    #: compare cylinder 1's pressure (peak, its crank angle, its cycle-to-cycle scatter)
+    #: when recording and model both have ``pressure_1``
+    pressure: bool = True
+    #: model floor of ln peak pressure: sensor calibration and combustion-model error
+    pressure_floor: float = 0.03
+    #: model floor of the peak's crank angle (deg): TDC told from the tacho, sensor phase
+    pressure_angle_floor_deg: float = 1.0
+    #: cycle-to-cycle std of ln peak pressure a model without variation may miss unnoticed
+    pressure_cov_floor: float = 0.02
 
 
 def bonferroni_z(alpha: float, m: int) -> float:
@@ -91,13 +100,26 @@ class Comparison:
     scatter_rec: np.ndarray
     scatter_model: np.ndarray
     gain: float
+    #: cylinder pressure (both sides having ``pressure_1``): z of ln mean peak pressure and
+    #: of the peak's crank angle, shape (2,); empty without pressure
+    pressure_z: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: z of the cycle-to-cycle scatter of ln peak pressure, shape (1,); empty without
+    pressure_scatter_z: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: what the pressure z's compare: {"peak_Pa": (rec, model), "peak_deg": ..., "cov": ...}
+    pressure: dict = field(default_factory=dict)
 
     @property
     def chi2(self) -> float:
-        return float(np.sum(self.z ** 2) + np.sum(self.scatter_z ** 2))
+        return float(np.sum(self.z ** 2) + np.sum(self.scatter_z ** 2)
+                     + np.sum(self.pressure_z ** 2) + np.sum(self.pressure_scatter_z ** 2))
 
     def residual_vector(self) -> np.ndarray:
-        return np.concatenate([self.z.ravel(), self.scatter_z])
+        return np.concatenate([self.z.ravel(), self.scatter_z, self.pressure_z,
+                               self.pressure_scatter_z])
+
+    def scatter_vector(self) -> np.ndarray:
+        """The features of cycle-to-cycle scatter only (vibration bands, then pressure)."""
+        return np.concatenate([np.asarray(self.scatter_z, float), self.pressure_scatter_z])
 
 
 def _log_mean_se(energy: np.ndarray, shrink_dof: float):
@@ -201,8 +223,58 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
         sz = np.where(loud.any(axis=1), (fr - fm) / se, 0.0)
     else:
         sz = np.zeros(rec.energy.shape[0])
+    pz, psz, pinfo = _pressure_z(rec, sim, sim_ref, st)
     return Comparison(f_rec=f_rec, f_model=f_mod, sigma=sigma, z=z, excess=m_rec - model_e,
-                      noise=noise, scatter_z=sz, scatter_rec=sr, scatter_model=sm, gain=math.exp(ln_gain))
+                      noise=noise, scatter_z=sz, scatter_rec=sr, scatter_model=sm, gain=math.exp(ln_gain),
+                      pressure_z=pz, pressure_scatter_z=psz, pressure=pinfo)
+
+
+def _pressure_z(rec: Aligned, sim: Aligned, sim_ref: Aligned | None, st: CompareSettings):
+    """z's of cylinder 1's mean ln peak pressure, mean peak angle and scatter of ln peak.
+
+    sigma of a mean: the recording's cycle scatter over its cycles, the model's own
+    (from ``sim_ref`` when ``sim`` has one cycle) over the simulated cycles, and a floor.
+    """
+    none = np.zeros(0)
+    if not st.pressure or rec.pressure_peak_Pa is None or sim.pressure_peak_Pa is None:
+        return none, none, {}
+    lr = np.log(np.maximum(rec.pressure_peak_Pa, 1.0))
+    lm = np.log(np.maximum(sim.pressure_peak_Pa, 1.0))
+    ar, am = rec.pressure_peak_deg, sim.pressure_peak_deg
+    src = sim if sim.n_cycles >= 2 or sim_ref is None or sim_ref.pressure_peak_Pa is None else sim_ref
+    ls, as_ = np.log(np.maximum(src.pressure_peak_Pa, 1.0)), src.pressure_peak_deg
+
+    def var(x):
+        return float(np.var(x, ddof=1)) if x.size >= 2 else 0.0
+    nr, nm = lr.size, lm.size
+    z_p = (lr.mean() - lm.mean()) / math.sqrt(var(lr) / nr + var(ls) / nm + st.pressure_floor ** 2)
+    z_a = (ar.mean() - am.mean()) / math.sqrt(var(ar) / nr + var(as_) / nm
+                                             + st.pressure_angle_floor_deg ** 2)
+    out_s = none
+    sr, sm = math.sqrt(var(lr)), math.sqrt(var(ls))
+    if nr >= 3:
+        f2 = st.pressure_cov_floor ** 2
+        wr, wm = sr ** 2 / (sr ** 2 + f2), sm ** 2 / (sm ** 2 + f2)
+        se = math.sqrt(wr ** 2 / (2 * (nr - 1)) + wm ** 2 / (2 * max(ls.size - 1, 1)) + 0.05 ** 2)
+        out_s = np.array([(0.5 * math.log(sr ** 2 + f2) - 0.5 * math.log(sm ** 2 + f2)) / se])
+    info = {"peak_Pa": [float(np.exp(lr.mean())), float(np.exp(lm.mean()))],
+            "peak_deg": [float(ar.mean()), float(am.mean())], "cov": [sr, sm]}
+    return np.array([z_p, z_a]), out_s, info
+
+
+def pressure_significant(comparisons: list[Comparison], alpha: float = 0.01) -> list[str]:
+    """Pressure features that differ significantly (Stouffer over operating points)."""
+    names = ("peak_pressure", "peak_angle")
+    zs = [c.pressure_z for c in comparisons if c.pressure_z.size]
+    ss = [c.pressure_scatter_z for c in comparisons if c.pressure_scatter_z.size]
+    out = []
+    if zs:
+        comb = np.sum(zs, axis=0) / math.sqrt(len(zs))
+        thr = bonferroni_z(alpha, comb.size + (1 if ss else 0))
+        out += [names[i] for i in np.flatnonzero(np.abs(comb) >= thr)]
+        if ss and abs(float(np.sum(ss)) / math.sqrt(len(ss))) >= thr:
+            out.append("peak_pressure_scatter")
+    return out
 
 
 def compare_all(recs: list[Aligned], sims: list[Aligned], settings: CompareSettings | None = None,

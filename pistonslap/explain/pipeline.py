@@ -34,7 +34,8 @@ import numpy as np
 from ..config import PistonslapError
 from .features import FeatureSpec
 from .library import default_library, library_by_name
-from .locate import CompareSettings, find_regions, scatter_significant, significance_mask
+from .locate import (CompareSettings, find_regions, pressure_significant, scatter_significant,
+                     significance_mask)
 from .problem import Problem
 from .selector import Selector, SelectorSettings
 from .simulator import SimSettings, Simulator
@@ -89,7 +90,7 @@ def mismatch_weight(comps, mask) -> np.ndarray:
     out = []
     for c in comps:
         cells = float(np.sum(c.z[mask] ** 2) - mask.sum()) if mask.any() else 0.0
-        sz = np.asarray(c.scatter_z, float)
+        sz = np.concatenate([c.scatter_vector(), c.pressure_z])
         out.append(cells + float(np.sum(sz ** 2) - sz.size))
     return np.array(out)
 
@@ -158,13 +159,14 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         alpha = st.compare.alpha
         mismatch = _regions_for(base_all, problem, all_ops, alpha)
         scat = scatter_significant(base_all, alpha)
+        pres = pressure_significant(base_all, alpha)
         say(f"      {len(mismatch)} significant region(s); scatter differs in "
-            f"{len(scat)} band(s)")
+            f"{len(scat)} band(s)" + (f"; cylinder pressure differs: {', '.join(pres)}" if pres else ""))
 
         mask, *_ = significance_mask(np.stack([c.z for c in base_all]), alpha)
         # fit where the located mismatch is largest, spread over (speed, load); hold out the rest
-        fit_ops = choose_fit_ops(ops, n_fit, mismatch_weight(base_all, mask) if (mismatch or scat)
-                                 else None)
+        fit_ops = choose_fit_ops(ops, n_fit, mismatch_weight(base_all, mask)
+                                 if (mismatch or scat or pres) else None)
         held = [i for i in range(n) if i not in fit_ops]
         say(f"      fit on {', '.join(problem.op_labels[i] for i in fit_ops)}; "
             f"{len(held)} held out")
@@ -173,8 +175,9 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         base_fit = selector.evaluate({}, "the model as given")   # gain fitted on the fit ops
         selector.sig_mask = np.broadcast_to(mask, (len(fit_ops),) + mask.shape)
         selector.residual_left = lambda comps: bool(
-            _leftover(_regions_for(comps, problem, fit_ops, alpha)) or scatter_significant(comps, alpha))
-        if mismatch or scat:
+            _leftover(_regions_for(comps, problem, fit_ops, alpha)) or scatter_significant(comps, alpha)
+            or pressure_significant(comps, alpha))
+        if mismatch or scat or pres:
             say("[3/5] name: screening and fitting candidates")
             final = selector.select(base_fit)
         else:
@@ -186,6 +189,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         after_all = problem.compare([model], all_ops, "the updated model")[0] if model else base_all
         remaining = _regions_for(after_all, problem, all_ops, alpha) if model else mismatch
         scat_after = scatter_significant(after_all, alpha)
+        pres_after = pressure_significant(after_all, alpha)
         updated_engine = problem.engine_for(model)
 
         found = []
@@ -209,6 +213,10 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             for b in scat_after:
                 unexplained.append({"crank_deg": [0.0, 720.0], "band_hz": [float(bands[b][0]), float(bands[b][1])],
                                     "significance": {"kind": "cycle-to-cycle scatter"}})
+        for name in pres_after:
+            # cylinder 1's pressure peak: where it lives on crank angle; not a vibration band
+            unexplained.append({"crank_deg": [0.0, 60.0], "band_hz": [0.0, 0.0],
+                                "significance": {"kind": f"cylinder pressure: {name}"}})
         res = {"before": residual_summary([base_all[i] for i in fit_ops]),
                "after": residual_summary([after_all[i] for i in fit_ops]),
                "held_out_before": residual_summary([base_all[i] for i in held]) if held else None,
@@ -218,8 +226,9 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                     "load_Nm": ops[i][1], "role": "fit" if i in fit_ops else "held_out",
                     "before": residual_summary([base_all[i]]), "after": residual_summary([after_all[i]])}
                    for i in all_ops],
-               "measure": "mean squared z over crank-window x band cells and scatter features "
-                          "(1 = at the recording's noise floor plus the model floor)"}
+               "measure": "mean squared z over crank-window x band cells, scatter features and "
+                          "cylinder-pressure features (1 = at the recording's noise floor plus "
+                          "the model floor)"}
         if not found and not unexplained:
             verdict = "nothing missing"
         elif found and not unexplained:
@@ -232,6 +241,12 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                   "mismatch": [r.to_dict() for r in mismatch],
                   "scatter_mismatch_bands_hz": [list(map(float, problem.rec_features[0].bands_hz[b]))
                                                 for b in scat],
+                  "pressure_mismatch": pres,
+                  "pressure": [{"operating_point": problem.op_labels[i], "before": base_all[i].pressure,
+                                "after": after_all[i].pressure,
+                                "z_before": [float(v) for v in base_all[i].pressure_z],
+                                "z_after": [float(v) for v in after_all[i].pressure_z]}
+                               for i in all_ops if base_all[i].pressure],
                   "residual": res, "updated_engine": None,
                   "fit_operating_points": [problem.op_labels[i] for i in fit_ops],
                   "held_out_operating_points": [problem.op_labels[i] for i in held],

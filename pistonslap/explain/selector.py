@@ -212,7 +212,7 @@ class Selector:
         picking the best of several draws would reward luck.
         """
         if name is not None and self.features_of(name) == "scatter":
-            return np.concatenate([np.asarray(c.scatter_z, float) for c in comps])
+            return np.concatenate([c.scatter_vector() for c in comps])
         return self.p.residual(comps)
 
     def phi_of(self, name: str | None) -> float:
@@ -267,7 +267,8 @@ class Selector:
         if self.sig_mask is None:
             return float(sum(c.chi2 for c in comps))
         z = np.stack([c.z for c in comps])
-        sc = sum(float(np.sum(c.scatter_z ** 2)) for c in comps)
+        sc = sum(float(np.sum(c.scatter_z ** 2) + np.sum(c.pressure_z ** 2)
+                       + np.sum(c.pressure_scatter_z ** 2)) for c in comps)
         m = self.sig_mask
         return float(np.sum(z[m] ** 2) - m.sum()) + sc
 
