@@ -233,3 +233,52 @@ def test_model_spread_is_the_per_cycle_variance_and_widens_sigma():
     plain = compare_all([a], [one], st)[0]
     wide = compare_all([a], [one], st, model_vars=[v])[0]
     assert np.all(wide.sigma >= plain.sigma) and np.mean(np.abs(wide.z)) < np.mean(np.abs(plain.z))
+
+
+def _with_pressure(rec, peak_deg=13.0, peak_Pa=3.0e6, cov=0.0, seed=0):
+    """``rec`` plus a cylinder-1 pressure: a bell of ``peak_Pa`` at ``peak_deg`` after each
+    firing TDC (crank 0 = the tacho's even pulses), its height scattered by ``cov``."""
+    rng = np.random.default_rng(seed)
+    acc = rec["accel"]
+    n = acc.data.size
+    t_cyc = 120.0 / rec.speed_rpm
+    t = np.arange(n) / FS
+    p = np.full(n, 1.0e5)
+    for c in range(-1, int(n / FS / t_cyc) + 2):
+        h = peak_Pa * (1.0 + cov * rng.standard_normal())
+        theta = (t - 0.002 - c * t_cyc) / t_cyc * 720.0       # crank deg after this firing TDC
+        p += h * np.exp(-0.5 * ((theta - peak_deg) / 15.0) ** 2)
+    ch = dict(rec.channels)
+    ch["pressure_1"] = Channel(p, FS, "Pa", "pressure", cylinder=1)
+    return Recording(rec.speed_rpm, rec.load_Nm, rec.engine, rec.source, ch)
+
+
+def test_pressure_peak_and_its_crank_angle_are_read_per_cycle():
+    a = align(_with_pressure(synth(), peak_deg=13.0, peak_Pa=3.0e6))
+    assert a.pressure_peak_Pa.shape == (a.n_cycles,)
+    assert np.allclose(a.pressure_peak_deg, 13.0, atol=0.3)
+    assert np.allclose(a.pressure_peak_Pa, 3.1e6, rtol=0.01)
+    assert align(synth()).pressure_peak_Pa is None
+
+
+def test_a_later_pressure_peak_and_a_scattered_one_are_significant():
+    from pistonslap.explain.locate import pressure_significant
+    model = align(_with_pressure(synth(seed=1), peak_deg=13.0))
+    same = align(_with_pressure(synth(seed=2), peak_deg=13.0, seed=2))
+    early = align(_with_pressure(synth(seed=3), peak_deg=8.0, peak_Pa=3.4e6, seed=3))
+    scattered = align(_with_pressure(synth(seed=4), peak_deg=13.0, cov=0.15, seed=4))
+    st = CompareSettings()
+    c_same = compare_all([same], [model], st)[0]
+    assert np.all(np.abs(c_same.pressure_z) < 1.0) and pressure_significant([c_same]) == []
+    c_early = compare_all([early], [model], st)[0]
+    assert c_early.pressure_z[1] < -4.0 and c_early.pressure_z[0] > 2.5     # earlier, higher
+    assert set(pressure_significant([c_early])) >= {"peak_angle"}
+    c_scat = compare_all([scattered], [model], st)[0]
+    assert c_scat.pressure_scatter_z[0] > 3.0
+    assert "peak_pressure_scatter" in pressure_significant([c_scat])
+    # the pressure features count in the residual and in chi2 (the selector sees them)
+    assert c_early.residual_vector().size == c_early.z.size + c_early.scatter_z.size + 3
+    assert c_early.chi2 == pytest.approx(float(np.sum(c_early.residual_vector() ** 2)))
+    # off: no pressure features
+    off = compare_all([early], [model], CompareSettings(pressure=False))[0]
+    assert off.pressure_z.size == 0 and off.residual_vector().size == off.z.size + off.scatter_z.size
