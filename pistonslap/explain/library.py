@@ -209,7 +209,8 @@ class ClearanceChange(ModelCandidate):
 class IgnitionTiming(ModelCandidate):
     name = "ignition_timing"
     parameters = (Parameter("ignition_offset_deg", "deg", -10.0, 10.0, 0.0, tolerance=1.0),)
-    signature = "advance raises dp/dtheta and moves the firing-TDC slap"
+    signature = ("advance raises dp/dtheta and moves the firing-TDC slap; with cylinder pressure: "
+                 "the peak earlier and higher")
 
     def overrides(self, engine, v):
         return {"combustion.ignition_offset_deg":
@@ -219,7 +220,8 @@ class IgnitionTiming(ModelCandidate):
 class CombustionVariability(ModelCandidate):
     name = "combustion_variability"
     parameters = (Parameter("cov_peak_pressure", "1", 0.0, 0.25, 0.0, start=0.05, tolerance=0.01),)
-    signature = "cycle-to-cycle jitter of slap amplitude and timing (scatter, not the mean)"
+    signature = ("cycle-to-cycle jitter of slap amplitude and timing, and of peak pressure where it "
+                 "is recorded (scatter, not the mean)")
     min_cycles = 3
     signature_features = "scatter"
 

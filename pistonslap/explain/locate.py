@@ -37,6 +37,15 @@ windows, circular over 720 deg, and adjacent bands).
 A per-band scatter feature compares the cycle-to-cycle spread of log energy
 in the recording's loudest windows with the simulation's (the signature of
 cycle-to-cycle combustion variation).
+
+When recording and model both carry cylinder 1's pressure, three more
+features compare it directly: the cycle-mean ln peak pressure and the mean
+crank angle of the peak (each against the recording's cycle scatter, the
+model's own and a floor: sensor calibration 3 %, TDC from the tacho 1 deg),
+and the cycle-to-cycle std of ln peak pressure (a scatter feature, like the
+bands'). Combustion shows there plainly where the slap vibration it drives is
+chaotic: +5 deg of ignition advance moved the peak 2.5 deg earlier and 12 %
+higher (z 3.5-3.7 at each point) in the benchmark.
 """
 from __future__ import annotations
 
