@@ -201,6 +201,20 @@ def _html(report: dict, figs) -> str:
             parts.append("</table>")
         else:
             parts.append("<p>none</p>")
+    if report.get("pressure"):
+        sig = ", ".join(report.get("pressure_mismatch") or []) or "none"
+        parts.append(f"<h2>Cylinder 1 pressure</h2><p>significant (model as given): {e(sig)}</p>"
+                     "<table><tr><th>operating point</th><th></th><th>peak (MPa)</th>"
+                     "<th>peak at (deg after TDC)</th><th>cycle std of ln peak</th><th>z (peak, angle)</th></tr>")
+        for pr in report["pressure"]:
+            rows = (("recording", pr["before"], 0, None), ("model as given", pr["before"], 1, pr["z_before"]),
+                    ("updated model", pr["after"], 1, pr["z_after"]))
+            for i, (tag, src, j, zs) in enumerate(rows):
+                z = "" if zs is None else ", ".join(f"{v:.2f}" for v in zs)
+                parts.append(f"<tr><td>{e(pr['operating_point']) if i == 0 else ''}</td><td>{tag}</td>"
+                             f"<td>{src['peak_Pa'][j] / 1e6:.3f}</td><td>{src['peak_deg'][j]:.2f}</td>"
+                             f"<td>{src['cov'][j]:.3f}</td><td>{z}</td></tr>")
+        parts.append("</table>")
     res = report["residual"]
     parts.append("<h2>Residual</h2><table><tr><th></th><th>before</th><th>after</th></tr>"
                  f"<tr><td>fit operating points</td><td>{res['before']:.4g}</td><td>{res['after']:.4g}</td></tr>"
