@@ -390,3 +390,19 @@ def test_bic_tie_is_checked():
     from pistonslap.config import ConfigError
     with pytest.raises(ConfigError, match="bic_tie"):
         SelectorSettings(bic_tie=-1)
+
+
+def test_the_best_fit_that_explains_none_of_the_located_excess_gives_way_to_one_that_does():
+    # the knob's effect is the larger (best BIC), but the located mismatch is where only the
+    # dial acts (cos large, sin ~ 0): the knob explains ~0 % of it and is rejected; the dial,
+    # next by BIC, passes every test and is added (the old rule stopped at the knob)
+    prob = _TwoKnobProblem(k_true=4.0, d_true=4.0, a=0.8, b=0.5)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=1, min_explained=0.6, refine_1d=4,
+                                               fit_score_ratio=0.0))
+    mask = (np.abs(prob.shape) < 0.15) & (np.abs(prob.cos) > 0.9)
+    sel.sig_mask = mask[None, None, :]
+    res = sel.select()
+    steps = [(h["step"], h.get("candidate")) for h in sel.history if h["step"] in ("add", "reject")]
+    assert steps == [("reject", "knob"), ("add", "dial")]
+    assert list(res.model) == ["dial"]
+    assert res.model["dial"]["d"] == pytest.approx(4.0, abs=0.3)

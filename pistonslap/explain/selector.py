@@ -864,31 +864,46 @@ class Selector:
                 n_ = self.res(f_.comparisons, name_).size / self.phi_of(name_)
                 scored.append((-drop_ + k_ * math.log(max(n_, 2.0)), f_, name_, ref_, drop_))
             pick = prefer_simpler([(t[0], self.p.library[t[2]].n_params) for t in scored], st.bic_tie)
-            d_bic, f, name, ref, drop = scored[pick]
-            tied = [(t[2], t[0] - d_bic) for i, t in enumerate(scored)
+            tied = [(t[2], t[0] - scored[pick][0]) for i, t in enumerate(scored)
                     if i != pick and t[0] <= min(u[0] for u in scored) + st.bic_tie]
             if tied:
-                self.history.append({"step": "tie", "candidate": name, "tied": [n for n, _ in tied],
-                                     "delta_bic": [float(d) for _, d in tied]})
-            k_new = self.p.library[name].n_params
-            thr = self.lr_threshold(k_new, n_tests)
-            self.widen_ci(f, name)
-            excludes = self._ci_excludes_nominal(f, name)
+                self.history.append({"step": "tie", "candidate": scored[pick][2],
+                                     "tied": [n for n, _ in tied], "delta_bic": [float(d) for _, d in tied]})
+            # the preferred fit first, then the others by effective BIC: the first that passes
+            # every test is added. Candidates are judged on their own features (a stochastic
+            # one on the scatter only), so the best BIC can belong to one that explains none
+            # of the located excess while another explains it (combustion COV 0.18, seed 11
+            # trial 9: contact stiffness by 1.9, explaining 0 %). The LR threshold is already
+            # Bonferroni over every candidate, so testing them in turn does not loosen it
+            order = [pick] + sorted((i for i in range(len(scored)) if i != pick), key=lambda i: scored[i][0])
             # of what is still unexplained: the first term is judged against the whole
             # located excess, a second one against what the first left (nothing left: 0)
             remaining = self.excess_on_mask(cur.comparisons)
-            explained = ((self.excess_on_mask(ref.comparisons) - self.excess_on_mask(f.comparisons))
-                         / remaining if remaining > 1e-9 else 0.0)
-            ok = (drop >= thr and d_bic < -st.bic_margin
-                  and explained >= st.min_explained and excludes)
-            self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
-                                 "chi2": f.chi2, "bic": f.bic, "explained": explained,
-                                 "lr_drop": drop, "lr_threshold": thr, "candidate": name})
-            if not ok:
-                self.progress(f"  best addition {name} does not pass (LR drop {drop:.1f} vs "
+            ok = False
+            for i in order:
+                d_bic, f, name, ref, drop = scored[i]
+                thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
+                if drop < thr or d_bic >= -st.bic_margin:
+                    verdicts = (False, None, 0.0)
+                else:
+                    self.widen_ci(f, name)
+                    excludes = self._ci_excludes_nominal(f, name)
+                    explained = ((self.excess_on_mask(ref.comparisons) - self.excess_on_mask(f.comparisons))
+                                 / remaining if remaining > 1e-9 else 0.0)
+                    verdicts = (explained >= st.min_explained and excludes, excludes, explained)
+                ok, excludes, explained = verdicts
+                self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
+                                     "chi2": f.chi2, "bic": f.bic, "explained": explained,
+                                     "lr_drop": drop, "lr_threshold": thr, "candidate": name})
+                if ok:
+                    break
+                self.progress(f"  addition {name} does not pass (LR drop {drop:.1f} vs "
                               f"{thr:.1f}, dBIC {d_bic:.1f}, explains {explained:.0%} "
                               f"of the located excess, CI95 excludes 'absent': {excludes})")
+            if not ok:
                 break
+            if name != scored[pick][2]:
+                tied = []        # added as the first that passes, not by the tie
             self.progress(f"  added {name}: LR drop {drop:.1f} (threshold {thr:.1f}), "
                           f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
             f.evidence_step = {"delta_bic": d_bic, "explained": explained,
