@@ -86,7 +86,8 @@ def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int, weight=None) -> l
 
 def mismatch_weight(comps, mask) -> np.ndarray:
     """Per operating point, the located mismatch's excess chi2: ``sum z^2 - n`` over the
-    significant cells ``mask`` (n_bands, n_windows), plus the scatter features' excess."""
+    significant cells ``mask`` (n_bands, n_windows), plus the excess of the scatter and
+    cylinder-pressure features."""
     out = []
     for c in comps:
         cells = float(np.sum(c.z[mask] ** 2) - mask.sum()) if mask.any() else 0.0
@@ -96,7 +97,7 @@ def mismatch_weight(comps, mask) -> np.ndarray:
 
 
 def residual_summary(comps) -> float:
-    """Mean squared z over all cells (and scatter features): 1 = at the noise floor."""
+    """Mean squared z over all cells (and scatter and pressure features): 1 = at the noise floor."""
     r = np.concatenate([c.residual_vector() for c in comps]) if comps else np.zeros(0)
     return float(np.mean(r ** 2)) if r.size else float("nan")
 
