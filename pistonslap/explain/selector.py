@@ -267,8 +267,7 @@ class Selector:
         if self.sig_mask is None:
             return float(sum(c.chi2 for c in comps))
         z = np.stack([c.z for c in comps])
-        sc = sum(float(np.sum(c.scatter_z ** 2) + np.sum(c.pressure_z ** 2)
-                       + np.sum(c.pressure_scatter_z ** 2)) for c in comps)
+        sc = sum(float(np.sum(c.scatter_vector() ** 2) + np.sum(c.pressure_z ** 2)) for c in comps)
         m = self.sig_mask
         return float(np.sum(z[m] ** 2) - m.sum()) + sc
 
