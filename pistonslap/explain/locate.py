@@ -119,8 +119,7 @@ class Comparison:
 
     @property
     def chi2(self) -> float:
-        return float(np.sum(self.z ** 2) + np.sum(self.scatter_z ** 2)
-                     + np.sum(self.pressure_z ** 2) + np.sum(self.pressure_scatter_z ** 2))
+        return float(np.sum(self.residual_vector() ** 2))
 
     def residual_vector(self) -> np.ndarray:
         return np.concatenate([self.z.ravel(), self.scatter_z, self.pressure_z,
@@ -223,19 +222,26 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
     # a one-cycle simulation has no scatter estimate: taken as none (a deterministic
     # model), which is what it is unless it has cycle-to-cycle variation
     if rec.n_cycles >= 3:
-        fr = 0.5 * np.log(sr ** 2 + st.scatter_floor ** 2)
-        fm = 0.5 * np.log(sm ** 2 + st.scatter_floor ** 2)
-        # SE of ln(std) ~ 1/sqrt(2 dof), only on the part of the spread above the floor
-        wr = sr ** 2 / (sr ** 2 + st.scatter_floor ** 2)
-        wm = sm ** 2 / (sm ** 2 + st.scatter_floor ** 2)
-        se = np.sqrt(wr ** 2 / (2 * dof_r) + wm ** 2 / (2 * np.maximum(dof_m, 1)) + 0.05 ** 2)
-        sz = np.where(loud.any(axis=1), (fr - fm) / se, 0.0)
+        sz = np.where(loud.any(axis=1), _spread_z(sr, sm, dof_r, dof_m, st.scatter_floor), 0.0)
     else:
         sz = np.zeros(rec.energy.shape[0])
     pz, psz, pinfo = _pressure_z(rec, sim, sim_ref, st)
     return Comparison(f_rec=f_rec, f_model=f_mod, sigma=sigma, z=z, excess=m_rec - model_e,
                       noise=noise, scatter_z=sz, scatter_rec=sr, scatter_model=sm, gain=math.exp(ln_gain),
                       pressure_z=pz, pressure_scatter_z=psz, pressure=pinfo)
+
+
+def _spread_z(sr, sm, dof_r, dof_m, floor):
+    """z of ln(recording spread) - ln(model spread), each floored by ``floor`` in quadrature.
+
+    The SE of ln(std) is ~ 1/sqrt(2 dof), counted only on the part of the spread above
+    the floor, plus 0.05 for what the dof count misses.
+    """
+    sr, sm, f2 = np.asarray(sr, float), np.asarray(sm, float), floor ** 2
+    wr, wm = sr ** 2 / (sr ** 2 + f2), sm ** 2 / (sm ** 2 + f2)
+    se = np.sqrt(wr ** 2 / (2 * np.asarray(dof_r, float)) + wm ** 2 / (2 * np.maximum(dof_m, 1))
+                 + 0.05 ** 2)
+    return (0.5 * np.log(sr ** 2 + f2) - 0.5 * np.log(sm ** 2 + f2)) / se
 
 
 def _pressure_z(rec: Aligned, sim: Aligned, sim_ref: Aligned | None, st: CompareSettings):
@@ -262,10 +268,7 @@ def _pressure_z(rec: Aligned, sim: Aligned, sim_ref: Aligned | None, st: Compare
     out_s = none
     sr, sm = math.sqrt(var(lr)), math.sqrt(var(ls))
     if nr >= 3:
-        f2 = st.pressure_cov_floor ** 2
-        wr, wm = sr ** 2 / (sr ** 2 + f2), sm ** 2 / (sm ** 2 + f2)
-        se = math.sqrt(wr ** 2 / (2 * (nr - 1)) + wm ** 2 / (2 * max(ls.size - 1, 1)) + 0.05 ** 2)
-        out_s = np.array([(0.5 * math.log(sr ** 2 + f2) - 0.5 * math.log(sm ** 2 + f2)) / se])
+        out_s = np.atleast_1d(_spread_z(sr, sm, nr - 1, ls.size - 1, st.pressure_cov_floor))
     info = {"peak_Pa": [float(np.exp(lr.mean())), float(np.exp(lm.mean()))],
             "peak_deg": [float(ar.mean()), float(am.mean())], "cov": [sr, sm]}
     return np.array([z_p, z_a]), out_s, info
