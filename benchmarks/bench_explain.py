@@ -281,10 +281,14 @@ def score(truth: dict, rep: dict) -> dict:
     red = (1 - ha / hb) if hb else None
     exb = max(hb - 1.0, 1e-9) if hb else None
     red_excess = (1 - max(ha - 1.0, 0.0) / exb) if hb else None
+    tr = (res.get("reference_models") or {}).get("truth") or {}
+    ht = tr.get("held_out")
     out = {"kind": kind, "effect": truth["effect"], "first": first or ("unexplained" if rep["unexplained"]
                                                                         else "nothing"),
            "found": [f["physics"] for f in found], "held_out_reduction": red,
-           "held_out_excess_reduction": red_excess, "verdict": rep["verdict"]}
+           "held_out_excess_reduction": red_excess, "verdict": rep["verdict"],
+           "held_out_before": hb, "held_out_after": ha, "held_out_truth": ht,
+           "truth_reduction": (1 - ht / hb) if (hb and ht is not None) else None}
     if kind == "library":
         out["right_first"] = first == truth["effect"]
         kp = KEY_PARAM[truth["effect"]]
@@ -344,7 +348,10 @@ def run_trial(i, args, out: Path):
                                                                {"screen_grid": args.screen_grid})),
                                   workers=args.workers, cache_dir=str(out / "sim_cache"))
     t1 = time.perf_counter()
-    rep = pipeline.explain(default_engine(), recs, work / "explain", st,
+    # the truth model as explain's library writes it (null: the model as given), scored
+    # beside the fit: the held-out residual a perfect answer would leave
+    ref = {"truth": ({truth["effect"]: truth["values"]} if truth["kind"] == "library" else {})}
+    rep = pipeline.explain(default_engine(), recs, work / "explain", st, reference_models=ref,
                            progress=(lambda m: print(f"    {m}", flush=True)) if args.verbose else None)
     t_exp = time.perf_counter() - t1
     s = score(truth, rep)
@@ -383,6 +390,13 @@ def summarize(rows: list[dict]) -> str:
     lines.append(f"held-out residual down >= 50%: {frac([x >= 0.5 for x in red])}; median reduction "
                  f"{np.median(red) if red else float('nan'):.0%} (of mean z^2), "
                  f"{np.median(rex) if rex else float('nan'):.0%} (of the excess over 1)   target >= 50%")
+    tru = [r for r in lib if r.get("held_out_truth") is not None]
+    if tru:
+        lines.append("  the truth model's own held-out residual (the best any answer can do): median "
+                     f"{np.median([r['held_out_truth'] for r in tru]):.2f}; it is down >= 50% in "
+                     f"{frac([r['truth_reduction'] >= 0.5 for r in tru])}")
+        lines.append("  held-out residual down >= 50% or no more than 10% above the truth model's: "
+                     f"{frac([r['held_out_reduction'] >= 0.5 or r['held_out_after'] <= 1.1 * r['held_out_truth'] for r in tru])}")
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
     lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")

@@ -75,10 +75,11 @@ def _truth(env, *, seed=11, rec=None, filt=None, impact=None, noise=0.03, gain=1
     return rec
 
 
-def _run(env, recs, library, name, **kw):
+def _run(env, recs, library, name, reference_models=None, **kw):
     st = ExplainSettings(sim=env["sim"].settings, library=tuple(library),
                          selector=SelectorSettings(max_terms=1, **kw), workers=1)
-    return explain(env["engine"], recs, env["dir"] / name, st, simulator=env["sim"])
+    return explain(env["engine"], recs, env["dir"] / name, st, simulator=env["sim"],
+                   reference_models=reference_models)
 
 
 def test_null_says_nothing_missing(env):
@@ -98,12 +99,34 @@ def test_sensor_resonance_is_found_and_fitted(env):
     cand = library_by_name(["sensor_resonance"])[0]
     true = {"frequency_hz": 5200.0, "damping_ratio": 0.05}
     rec = _truth(env, filt=(cand, true), seed=12)
-    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "sensor")
+    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "sensor",
+               reference_models={"truth": {"sensor_resonance": true}, "as given": {}})
     assert rep["found"] and rep["found"][0]["physics"] == "sensor_resonance"
     f = rep["found"][0]["parameters"]["frequency_hz"]
     assert abs(f["value"] - true["frequency_hz"]) <= 0.1 * true["frequency_hz"]
     assert f["ci95"][0] <= f["value"] <= f["ci95"][1]
-    assert rep["residual"]["after"] < 0.5 * rep["residual"]["before"]
+    res = rep["residual"]
+    assert res["after"] < 0.5 * res["before"]
+    # reference models are scored with the same yardstick: the model as given is "before",
+    # the truth is at least as good as the fit can be (within its noise)
+    refs = res["reference_models"]
+    assert refs["as given"]["fit"] == pytest.approx(res["before"])
+    assert refs["truth"]["fit"] < 0.5 * res["before"]
+    assert refs["truth"]["model"] == {"sensor_resonance": true}
+
+
+def test_reference_models_are_checked_against_the_library():
+    from pistonslap.config import PistonslapError
+    from pistonslap.explain.pipeline import _check_model
+    lib = library_by_name(["sensor_resonance", "pin_offset"])
+    # omitted parameters take the candidate's start value
+    assert _check_model("r", {"pin_offset": {}}, lib) == {"pin_offset": lib[1].start_values()}
+    with pytest.raises(PistonslapError, match="'valve_seat'.*pin_offset, sensor_resonance"):
+        _check_model("reference_models.h", {"valve_seat": {}}, lib)
+    with pytest.raises(PistonslapError, match="reference_models.h.pin_offset.*'offset'"):
+        _check_model("reference_models.h", {"pin_offset": {"offset": 1e-3}}, lib)
+    with pytest.raises(PistonslapError, match="sensor_resonance.frequency_hz"):
+        _check_model("reference_models.h", {"sensor_resonance": {"frequency_hz": 1e6}}, lib)
 
 
 def test_extra_impact_is_unexplained_at_its_window(env):

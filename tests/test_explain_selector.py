@@ -230,7 +230,7 @@ class _RoughProblem(_AnalyticProblem):
 def test_a_rough_objective_widens_the_profile_ci():
     def ci(step):
         prob = _RoughProblem(x_true=4.0, amp=0.2, noise=0.01)
-        sel = Selector(prob, [0], SelectorSettings(refine_1d=4, roughness_step=step))
+        sel = Selector(prob, [0], SelectorSettings(refine_1d=4, roughness_step=step, smooth_bandwidth=0.0))
         f = sel.fit(["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
         sel.widen_ci(f, "knob")
         return f.ci95["knob"]["k"], f.profile["roughness_chi2"], prob.calls
@@ -239,6 +239,24 @@ def test_a_rough_objective_widens_the_profile_ci():
     assert r0 == 0.0 and r > 5.0 and n == n0 + 2      # two extra runs measure it
     assert hi - lo > 1.5 * (hi0 - lo0)
     assert lo < 4.0 < hi
+
+
+def test_the_smoothed_minimum_is_simulated_and_reported():
+    prob = _RoughProblem(x_true=4.0, amp=0.2, noise=0.01)
+    sel = Selector(prob, [0], SelectorSettings(refine_1d=4))
+    f = sel.fit(["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
+    lowest = f.model["knob"]["k"]
+    n0 = prob.calls
+    sel.widen_ci(f, "knob")
+    k = f.model["knob"]["k"]
+    assert f.profile["estimate"] == "smoothed minimum" and k != lowest
+    assert prob.calls == n0 + 3                      # two roughness runs, one at the estimate
+    assert f.profile["best_u"] == pytest.approx(k / 10.0, abs=1e-6)
+    # what the fit reports is the model at the estimate, not the lowest point's numbers
+    again = sel.evaluate(f.model)
+    assert f.chi2 == pytest.approx(again.chi2) and f.n == again.n
+    lo, hi = f.ci95["knob"]["k"]
+    assert lo <= k <= hi
 
 
 class _TwoValleyProblem(_AnalyticProblem):

@@ -117,7 +117,7 @@ def _regions_for(comps, problem: Problem, op_idx, alpha):
 
 def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None = None,
             progress: Callable[[str], None] | None = None, simulator: Simulator | None = None,
-            engine_path: str | None = None) -> dict:
+            engine_path: str | None = None, reference_models: dict | None = None) -> dict:
     """Run the explain steps; returns the report dict (and writes it when ``out_dir`` is given).
 
     Parameters
@@ -128,16 +128,23 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         One per operating point (``accel`` and ``tacho``; ``pressure_1`` optional).
     out_dir : path, optional
         Where ``report.json``, ``report.html``, figures and ``updated_engine.yaml`` go.
+    reference_models : dict, optional
+        ``{label: {physics: {parameter: value}}}``: models of your own (a hypothesis,
+        or in a benchmark the truth) scored beside the fitted one at every operating
+        point with the same yardstick; reported in ``residual["reference_models"]``.
+        They take no part in the selection.
     """
     st = settings or ExplainSettings()
     say = progress or (lambda m: None)
     if not recordings:
         raise PistonslapError("explain: no recordings given; need at least one operating point")
     t_start = time.perf_counter()
+    refs_in = {str(k): v for k, v in (reference_models or {}).items()}
     own_sim = simulator is None
     sim = simulator or Simulator(st.sim, workers=st.workers, cache_dir=st.cache_dir, progress=say)
     try:
         lib = library_by_name(st.library, engine) if st.library else default_library(engine)
+        refs_in = {k: _check_model(f"reference_models.{k}", m, lib) for k, m in refs_in.items()}
         say(f"[1/5] align: {len(recordings)} recording(s) on crank angle, "
             f"{len(st.spec.bands_hz)} bands x {st.spec.n_windows} windows")
         problem = Problem(engine, recordings, lib, sim, st.spec, st.compare,
@@ -227,6 +234,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                     "load_Nm": ops[i][1], "role": "fit" if i in fit_ops else "held_out",
                     "before": residual_summary([base_all[i]]), "after": residual_summary([after_all[i]])}
                    for i in all_ops],
+               "reference_models": _score_references(problem, refs_in, all_ops, fit_ops, held),
                "measure": "mean squared z over crank-window x band cells, scatter features and "
                           "cylinder-pressure features (1 = at the recording's noise floor plus "
                           "the model floor)"}
@@ -284,6 +292,41 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
     finally:
         if own_sim:
             sim.close()
+
+
+def _check_model(field_name: str, model, lib) -> dict:
+    """``{physics: {parameter: value}}`` checked against the library; omitted parameters
+    take the candidate's start value."""
+    by = {c.name: c for c in lib}
+    if not isinstance(model, dict):
+        raise PistonslapError(f"{field_name}: {model!r} is not allowed; expected "
+                              "{physics: {parameter: value}}")
+    out = {}
+    for name, vals in model.items():
+        if name not in by:
+            raise PistonslapError(f"{field_name}: physics {name!r} is not allowed; the library has "
+                                  + ", ".join(sorted(by)))
+        c = by[name]
+        vals = dict(vals or {})
+        extra = set(vals) - {p.name for p in c.parameters}
+        if extra:
+            raise PistonslapError(f"{field_name}.{name}: parameter(s) {sorted(extra)} not allowed; "
+                                  f"{name} has " + ", ".join(p.name for p in c.parameters))
+        out[name] = c.check({**c.start_values(), **vals})
+    return out
+
+
+def _score_references(problem, refs: dict, all_ops, fit_ops, held) -> dict:
+    """Residual of each reference model at every operating point (same measure as the report's)."""
+    out = {}
+    for label, m in refs.items():
+        comps = problem.compare([m], all_ops, f"reference model {label}")[0]
+        out[label] = {"model": _jsonable(m),
+                      "fit": residual_summary([comps[i] for i in fit_ops]),
+                      "held_out": residual_summary([comps[i] for i in held]) if held else None,
+                      "per_operating_point": {problem.op_labels[i]: residual_summary([comps[i]])
+                                              for i in all_ops}}
+    return out
 
 
 def _fmt(x):

@@ -81,6 +81,11 @@ class SelectorSettings:
     #: unit-coordinate offset of the two extra runs either side of a one-parameter fit's best
     #: point that measure the objective's roughness for its CI95 (0: none)
     roughness_step: float = 0.003
+    #: kernel width (unit coordinates) of the LOESS whose minimum is a one-parameter fit's
+    #: estimate once its roughness is measured (:func:`.profile.smoothed_minimum`; 0: the
+    #: lowest evaluated point). 0.03 of 0.02-0.05 tried on the 24 profiles of two benchmark
+    #: seeds: parameters within 10 % 19 -> 22 of 24, none lost
+    smooth_bandwidth: float = 0.03
     screen_ops: int = 1          #: fit operating points the screen runs at (the first fit point first)
     #: frequencies in a filter candidate's screening grid (log-spaced over the bands; the fit
     #: refines the best point locally). Filters cost no simulation. At 12 (25 % steps) a
@@ -464,10 +469,35 @@ class Selector:
             lo, hi = self._profile_ci(us, pts, ub, masked, rough)
         finally:
             self.phi = phi_keep
+        us_s = self._smoothed(f, state, us, d)
+        if us_s is not None:
+            us = np.array(sorted(pts))
+            lo, hi = min(lo, us_s), max(hi, us_s)
         f.ci95.setdefault(name, {})[par.name] = [par.from_unit(lo), par.from_unit(hi)]
         f.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
-                     "roughness_chi2": rough, "values": [par.from_unit(u) for u in us]}
+                     "roughness_chi2": rough, "values": [par.from_unit(u) for u in us],
+                     "estimate": "lowest point" if us_s is None else "smoothed minimum",
+                     "best_u": float(state.ub if us_s is None else us_s)}
         return rough
+
+    def _smoothed(self, f: FitResult, state: "_ProfileState", us, d: float):
+        """Move a one-parameter fit to its profile's smoothed minimum (simulated there);
+        returns that unit coordinate, or None when it stays at the lowest point."""
+        bw = float(self.st.smooth_bandwidth)
+        if bw <= 0:
+            return None
+        from .profile import smoothed_minimum
+        u_s = smoothed_minimum(us, [state.pts[u][1] for u in us], bw)
+        if u_s is None or abs(u_s - state.ub) <= d * 1.001:
+            return None
+        u_s = round(float(u_s), 6)
+        state.run([u_s], "smoothed minimum")
+        comps = state.pts[u_s][2]
+        f.model = {n: dict(v) for n, v in f.model.items()}
+        f.model[state.name][state.par.name] = state.par.from_unit(u_s)
+        new = self._result(f.model, comps, jac=f.jac, nfev=f.nfev + 1)
+        f.chi2, f.n, f.comparisons, f.nfev = new.chi2, new.n, new.comparisons, new.nfev
+        return u_s
 
     @staticmethod
     def _neighbours(us, ub):
