@@ -396,6 +396,40 @@ def test_a_filter_on_top_of_a_model_term_holds_that_term():
     assert "tone" in f.ci95 and "knob" not in f.ci95
 
 
+class _TwoValleyToneProblem(_AnalyticProblem):
+    """A filter whose residual has a side valley at t = 2 (z 0.3 x shape) next to the best
+    start and the true one at t = 7 (z 0)."""
+
+    def __init__(self):
+        super().__init__(x_true=7.0, amp=1.0)
+        self.library = {"tone": _Tone()}
+
+    def _comp(self, model):
+        c = super()._comp({})
+        t = model.get("tone", {}).get("t", 0.0)
+        h = math.sqrt(((t - 2.0) * (t - 7.0) / 5.0) ** 2 + 0.09 * (1.0 - math.exp(-(t - 7.0) ** 2)))
+        c.z = (h * self.shape)[None, :]
+        return c
+
+
+def test_a_filter_fit_runs_from_every_start_and_keeps_the_best_end():
+    prob = _TwoValleyToneProblem()
+    starts = [{"tone": {"t": 1.5}}, {"tone": {"t": 9.0}}]     # the first is the better start
+    f = Selector(prob, [0], SelectorSettings()).fit(["tone"], starts)
+    assert f.model["tone"]["t"] == pytest.approx(7.0, abs=0.05)
+
+
+def test_a_filter_screen_hands_over_distinct_starts():
+    from pistonslap.explain.selector import _distinct_best
+    grid = [{"frequency_hz": f, "damping_ratio": d} for f in (1.0, 2.0, 3.0, 4.0) for d in (0.01, 0.05)]
+    chis = [5, 9, 1, 2, 3, 8, 7, 6]     # best: f 2 / d 0.01, then its neighbour f 2 / d 0.05 ...
+    got = _distinct_best(grid, chis, 3)
+    assert got[0] == {"frequency_hz": 2.0, "damping_ratio": 0.01}
+    # f 2 / d 0.05 differs in damping: taken; f 3 / d 0.01 is the first one's neighbour: not
+    assert got[1] == {"frequency_hz": 2.0, "damping_ratio": 0.05}
+    assert got[2] == {"frequency_hz": 4.0, "damping_ratio": 0.05}
+
+
 def test_a_tie_in_bic_goes_to_the_candidate_with_fewer_parameters():
     # (effective delta BIC, n_params): a 3-parameter fit 0.2 better than a 2-parameter one
     assert prefer_simpler([(-33.6, 3), (-33.4, 2), (-5.0, 1)], 2.0) == 1

@@ -67,6 +67,11 @@ class SelectorSettings:
     fd_step_filter: float = 0.005  #: the same for post-simulation filters (cheap, sharp)
     max_nfev_model: int = 4      #: least-squares evaluations when simulations are involved
     max_nfev_filter: int = 25
+    #: a filter's fit runs least squares from this many of its best screen points (distinct
+    #: frequency or damping) and keeps the best end: filters cost no simulation, and from one
+    #: start a mount resonance's damping ran to its bound (0.10 against a true 0.054; the
+    #: truth's residual at the fit point 0.82, the fit's 1.22; benchmark seed 7 trial 11)
+    filter_starts: int = 3
     bic_margin: float = 0.0      #: extra (effective) BIC drop needed to add a term
     #: share of the located excess chi2 still unexplained (before the step) a new term must remove
     min_explained: float = 0.6
@@ -150,6 +155,23 @@ class _ProfileState:
     run: Callable                #: run(list of unit coordinates, tag): evaluates into ``pts``
     ub: float                    #: the best unit coordinate
     masked: FitResult            #: the fit on the candidate's own significance mask
+
+
+def _distinct_best(grid: list, chis, n: int) -> list:
+    """The ``n`` lowest-chi2 points of a filter's screen grid, each differing from those
+    taken in damping (or coupling) or by more than one grid step in frequency."""
+    freqs = sorted({g["frequency_hz"] for g in grid})
+    fi = {f: i for i, f in enumerate(freqs)}
+    out = []
+    for i in np.argsort(chis):
+        g = grid[int(i)]
+        same = [o for o in out if abs(fi[o["frequency_hz"]] - fi[g["frequency_hz"]]) <= 1
+                and all(o[k] == g[k] for k in g if k != "frequency_hz")]
+        if not same:
+            out.append(g)
+        if len(out) >= max(n, 1):
+            break
+    return out
 
 
 def prefer_simpler(scores, tie: float) -> int:
@@ -300,9 +322,20 @@ class Selector:
                               self.ops, label + " starts")
         chis = [float(np.sum(self.p.residual(c) ** 2)) for c in res0]
         i0 = int(np.argmin(chis))
-        x0 = np.clip(starts[i0], 0.0, 1.0)
-        template = start_models[i0]
         has_model = any(self.p.library[n].kind == "model" for n in names)
+        # filters only (no simulation): least squares from every start; else from the best
+        order = (list(np.argsort(chis)) if not has_model else [i0])
+        best_fit = None
+        for i in order:
+            f = self._fit_ls(names, starts[i], start_models[i], has_model, label)
+            if best_fit is None or f.chi2 < best_fit.chi2 - 1e-9:
+                best_fit = f
+        self.fit_seconds += time.perf_counter() - t0
+        return best_fit
+
+    def _fit_ls(self, names, u0, template, has_model: bool, label: str) -> FitResult:
+        """Bounded least squares in unit coordinates from ``u0`` (the rest of ``template`` held)."""
+        x0 = np.clip(u0, 0.0, 1.0)
         cache: dict = {}
 
         def batch(xs):
@@ -343,7 +376,6 @@ class Selector:
         J = jac(xb) if xb.size else None
         out = self._result(model, comps, jac=J, nfev=len(cache))
         out.ci95 = self._ci95(names, xb, out)
-        self.fit_seconds += time.perf_counter() - t0
         return out
 
     def refit_starts(self, model: dict, step: float = 0.1) -> list[dict]:
@@ -690,7 +722,8 @@ class Selector:
                 chis = [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
                 i = int(np.argmin(chis))
                 rows.append({"candidate": name, "score": chi0_all - chis[i], "start": grid[i],
-                             "starts": [grid[i]], "method": "grid"})
+                             "starts": _distinct_best(grid, chis, self.st.filter_starts),
+                             "method": "grid"})
             elif cand.n_params == 1 and self.st.screen_grid > 0:
                 if current.model and self.st.rescreen == "superpose" and name in self._signatures:
                     rows.append(self._superposed_row(current, name))
