@@ -126,6 +126,14 @@ class RunConfig:
     #: engine ("normal") or of the harmonics as they are ("none", the seed)
     phase_reference: str = "normal"
     spreads: tuple = (0.05, 0.1, 0.2, 0.4)
+    #: how the simulated features are varied: "correlated" (amplitudes by the measured
+    #: within-point covariance of the calibration log amplitudes,
+    #: :func:`pistonslap.signal.feature_variation_modes`: a colder day moves every harmonic
+    #: together; phases as "independent") or "independent" (the seed: each harmonic on its
+    #: own, by the spread measured on the calibration recordings). On the default rig,
+    #: three ensemble seeds each: false alarms 2-3 against 3-4, Eq. (6) 0.11-0.13 against
+    #: 0.16-0.17, 8x rated lower (README)
+    variation: str = "correlated"
     #: "explain": before the training study, run ``pistonslap explain`` on the calibration
     #: recordings and simulate the training study with the engine it returns
     #: (:mod:`pistonslap.model_update`); "none": the study's (or ``engine``'s) engine as given
@@ -148,6 +156,7 @@ class RunConfig:
         check_choice("amplitude_reference", self.amplitude_reference, ("normal", "none"))
         check_choice("model_update", self.model_update, ("none", "explain"))
         check_choice("level_reference", self.level_reference, ("harmonics", "level", "none"))
+        check_choice("variation", self.variation, ("independent", "correlated"))
 
     @classmethod
     def quick(cls, **kw) -> "RunConfig":
@@ -510,8 +519,9 @@ def _detector_member(cfg: RunConfig, base, seed: int, variation, apts_aB, who: s
     from .classifiers.diagnosis import excess_log_amplitudes
     from .signal import select_amplitude_features
     t = time.perf_counter()
-    n_slap, n_norm, rel_std = variation
-    design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=seed)
+    n_slap, n_norm, rel_std, modes = variation
+    design = build_seed_design(base, n_slap=n_slap, n_normal=n_norm, rel_std=rel_std, seed=seed,
+                               log_amplitude_modes=modes)
     det_X = design.amplitudes
     if apts_aB is not None:  # MLP1's inputs, as DiagnosisPipeline makes them
         det_X = excess_log_amplitudes(design.amplitudes, design.speed_rpm, design.load_Nm, *apts_aB)
@@ -530,7 +540,7 @@ def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: 
     from .classifiers import (PNN, DetectionEnsemble, DetectionMLP, DiagnosisPipeline, SeverityMLP,
                               envelope_rms, fitness, severity_from_clearance_ratio)
     from .classifiers.diagnosis import excess_phases, normal_amplitudes, normal_baseline
-    from .signal import feature_variation_std, select_phase_features
+    from .signal import feature_variation_modes, feature_variation_std, select_phase_features
     timings = {}
     t = time.perf_counter()
     base = base_feature_set(train_rows)
@@ -541,6 +551,7 @@ def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: 
     # vary_features perturbs the complex harmonic by rel_std (rms): amplitude
     # relative std ~ rel_std / sqrt(2), so sqrt(2) x the measured one
     rel_std = np.sqrt(2.0) * amp_cv
+    modes = feature_variation_modes(ca, groups) if cfg.variation == "correlated" else None
     n_slap = int(np.sum(base.y_slap == 1)) * n_variations
     n_norm = int(np.sum(base.y_slap == 0)) * n_variations
     # the simulated healthy engine (no slap, no misfire): the model's normal baseline, the
@@ -560,7 +571,7 @@ def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: 
     _say(f"training set: {n_slap} slap + {n_norm} normal varied rows ({len(base)} simulated cases "
          f"x {n_variations}); variation from {len(calib_rows)} calibration recordings, median "
          f"amplitude CV {np.median(amp_cv):.3f}")
-    members = [_detector_member(cfg, base, cfg.seed + m, (n_slap, n_norm, rel_std), apts_aB,
+    members = [_detector_member(cfg, base, cfg.seed + m, (n_slap, n_norm, rel_std, modes), apts_aB,
                                 f"MLP1 {m + 1}/{cfg.detectors}: " if cfg.detectors > 1 else "")
                for m in range(cfg.detectors)]
     design, amp_sel, det_tab = members[0]["design"], members[0]["selection"], members[0]["table"]
@@ -674,7 +685,8 @@ def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: 
         "n_base_cases": len(base), "n_variations": n_variations,
         "n_rows": {"slap": int(slap.sum()), "normal": int((~slap).sum())},
         "variation": {"n_calibration": len(calib_rows), "amplitude_cv": amp_cv,
-                      "rel_std_complex": rel_std},
+                      "rel_std_complex": rel_std, "mode": cfg.variation,
+                      "log_amplitude_modes": None if modes is None else int(modes.shape[0])},
         "amplitude_selection": amp_sel.to_dict(), "phase_selection": ph_sel.to_dict(),
         "amplitude_harmonics": list(amp_h), "phase_harmonics": list(ph_h),
         "detector_members": [{"seed": mb["seed"], "amplitude_harmonics": list(mb["harmonics"]),

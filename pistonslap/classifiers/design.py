@@ -171,7 +171,7 @@ def labels_from_clearance_factors(clearance_factors):
     return float(f[over[0]]), int(over[0] + 1)
 
 
-def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0):
+def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0, log_amplitude_modes=None):
     """Make varied copies of feature rows by perturbing the complex harmonics.
 
     Parameters
@@ -186,6 +186,11 @@ def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0):
         amplitudes. (:func:`pistonslap.signal.vary` varies amplitudes only;
         this also moves the phases, by the same relative amount.)
     seed : int
+    log_amplitude_modes : ndarray, shape (n_modes, n_harmonics), optional
+        Correlated variation (:func:`pistonslap.signal.feature_variation_modes`):
+        each copy's amplitudes are multiplied by ``exp(z @ modes)``, ``z ~ N(0, I)``,
+        in place of the amplitude part of the independent draw (whose phase part
+        stays).
 
     Returns
     -------
@@ -204,7 +209,14 @@ def vary_features(amplitudes, phases_deg, n_variations, rel_std=0.05, seed=0):
     delta = rng.standard_normal(c.shape) + 1j * rng.standard_normal(c.shape)
     delta *= rel / np.sqrt(2)
     c = c * (1.0 + delta)
-    return np.abs(c), np.rad2deg(np.angle(c))
+    if log_amplitude_modes is None:
+        return np.abs(c), np.rad2deg(np.angle(c))
+    M = np.asarray(log_amplitude_modes, dtype=float)
+    if M.ndim != 2 or M.shape[1] != a.shape[1] or not np.all(np.isfinite(M)):
+        raise ValueError(f"log_amplitude_modes: got shape {M.shape}; allowed: finite values of shape "
+                         f"(n_modes, {a.shape[1]})")
+    z = rng.standard_normal((a.shape[0], M.shape[0]))
+    return a * np.exp(z @ M), np.rad2deg(np.angle(c))
 
 
 def _spread(n_total, n_cases):
@@ -213,7 +225,8 @@ def _spread(n_total, n_cases):
     return np.array([base + (1 if i < extra else 0) for i in range(n_cases)])
 
 
-def build_seed_design(base, n_slap=SEED_N_SLAP, n_normal=SEED_N_NORMAL, rel_std=0.05, seed=0):
+def build_seed_design(base, n_slap=SEED_N_SLAP, n_normal=SEED_N_NORMAL, rel_std=0.05, seed=0,
+                      log_amplitude_modes=None):
     """The seed's training design from one feature row per simulated base case.
 
     Slap base cases (``clearance_ratio > 1``) and normal base cases are each
@@ -233,6 +246,8 @@ def build_seed_design(base, n_slap=SEED_N_SLAP, n_normal=SEED_N_NORMAL, rel_std=
     rel_std : float or ndarray, shape (n_harmonics,)
         See :func:`vary_features`.
     seed : int
+    log_amplitude_modes : ndarray, shape (n_modes, n_harmonics), optional
+        See :func:`vary_features`.
 
     Returns
     -------
@@ -258,7 +273,8 @@ def build_seed_design(base, n_slap=SEED_N_SLAP, n_normal=SEED_N_NORMAL, rel_std=
         amps, phs = [], []
         for r, k in zip(rows, counts):
             a, p = vary_features(base.amplitudes[r:r + 1], base.phases_deg[r:r + 1], k,
-                                 rel_std=rel_std, seed=int(rng.integers(2**31)))
+                                 rel_std=rel_std, seed=int(rng.integers(2**31)),
+                                 log_amplitude_modes=log_amplitude_modes)
             amps.append(a)
             phs.append(p)
         sub = base.subset(idx)

@@ -32,7 +32,7 @@ from .kurtogram import KurtogramResult, band_envelope, fast_kurtogram, kurtogram
 from .selection import (AmplitudeSelection, PhaseSelection, circular_resultant, select_amplitude_features,
                         select_phase_features)
 from .tacho import FiringPulses, check_pulses, firing_pulses, speed_from_pulses, tacho_pulses
-from .variation import feature_variation_std, vary
+from .variation import feature_variation_modes, feature_variation_std, vary
 
 __all__ = [
     "SignalError", "AngularSignal", "angular_resample", "synchronous_average",
@@ -42,5 +42,5 @@ __all__ = [
     "KurtogramResult", "band_envelope", "fast_kurtogram", "kurtogram_levels",
     "FiringPulses", "check_pulses", "firing_pulses", "speed_from_pulses", "tacho_pulses",
     "AmplitudeSelection", "PhaseSelection", "circular_resultant", "select_amplitude_features",
-    "select_phase_features", "feature_variation_std", "vary",
+    "select_phase_features", "feature_variation_std", "feature_variation_modes", "vary",
 ]

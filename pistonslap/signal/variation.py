@@ -12,7 +12,7 @@ import numpy as np
 from ..config import ConfigError
 from ._checks import SignalError, check_int
 
-__all__ = ["feature_variation_std", "vary"]
+__all__ = ["feature_variation_std", "feature_variation_modes", "vary"]
 
 
 def feature_variation_std(features, groups=None, *, relative: bool = True, ddof: int = 1) -> np.ndarray:
@@ -63,6 +63,51 @@ def feature_variation_std(features, groups=None, *, relative: bool = True, ddof:
     if dof <= 0:
         raise SignalError(f"need at least {ddof + 1} recordings of one operating point to measure variation")
     return np.sqrt(ss / dof)
+
+
+def feature_variation_modes(features, groups=None, *, floor: float = 1e-12) -> np.ndarray:
+    """Modes of the measured run-to-run variation of log amplitudes, correlations kept.
+
+    :func:`feature_variation_std` keeps one spread per feature; a change of the
+    engine's thermal state (a colder day: every piston looser) moves all harmonics
+    together, which independent draws cannot show. Here each recording's deviation
+    of ``ln(features)`` from its group's mean is one row, scaled so that
+    ``z @ modes`` with ``z ~ N(0, I)`` has the pooled within-group covariance.
+
+    Parameters
+    ----------
+    features : array_like, shape (n_recordings, n_features)
+        Positive amplitudes of normal-condition recordings.
+    groups : array_like, shape (n_recordings,), optional
+        Operating point of each row (as :func:`feature_variation_std`).
+    floor : float
+        Amplitudes are floored here before the logarithm.
+
+    Returns
+    -------
+    modes : ndarray, shape (n_recordings, n_features)
+        Rows of groups with a single recording are zero.
+    """
+    F = np.asarray(features, dtype=float)
+    if F.ndim != 2:
+        raise SignalError(f"features: expected (n_recordings, n_features), got {F.shape}")
+    if not np.all(np.isfinite(F)) or np.any(F < 0):
+        raise SignalError("features must be finite and >= 0 (amplitudes)")
+    g = np.zeros(F.shape[0], dtype=int) if groups is None else np.asarray(groups)
+    if g.shape != (F.shape[0],):
+        raise SignalError(f"groups: expected shape ({F.shape[0]},), got {g.shape}")
+    L = np.log(np.maximum(F, floor))
+    D = np.zeros_like(L)
+    dof = 0
+    for lab in np.unique(g):
+        m = g == lab
+        if m.sum() < 2:
+            continue
+        D[m] = L[m] - L[m].mean(axis=0)
+        dof += int(m.sum()) - 1
+    if dof <= 0:
+        raise SignalError("need at least 2 recordings of one operating point to measure variation")
+    return D / np.sqrt(dof)
 
 
 def vary(x, std, n_copies: int, seed: int = 0, *, relative: bool = True,
