@@ -140,6 +140,9 @@ def test_results_and_report(job):
         assert (work / "report" / s).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "0.004598" in html and "0.03937" in html and "0.04761" in html
     assert html.count("<b>MET</b>") + html.count("<b>MISSED</b>") == 4
+    # the training variation (default: the calibration's measured covariance) is said
+    assert rj["variation"]["mode"] == "correlated" and rj["variation"]["log_amplitude_modes"] >= 2
+    assert "measured covariance of their logarithms" in html
 
 
 def test_resume_does_no_new_work(job):

@@ -215,8 +215,8 @@ def _update_notes(update) -> list[str]:
     return [text]
 
 
-def _variation_note(tr) -> str:
-    v = tr.get("variation", {})
+def _variation_note(R) -> str:
+    v = R.get("variation") or {}
     if v.get("mode") == "correlated":
         return (f"amplitudes varied with the measured covariance of their logarithms, "
                 f"{v.get('log_amplitude_modes')} modes; phases harmonic by harmonic")
@@ -350,7 +350,7 @@ img{{max-width:100%}}figure{{margin:1em 0}}figcaption{{font-size:12px;color:#444
 <p>Training study <b>{_esc(R['study'])}</b> ({_esc(cfg['label'])} design, {R['n_cases']['training']} simulated
 cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_rows']['normal']} normal rows;
 {cfg['cycles']} cycles per case), tested on {R['n_cases']['rig']} virtual-rig recordings; variation measured on
-{R['n_cases']['calibration']} separate calibration recordings ({_esc(_variation_note(tr))}). Block: <code>{_esc(R['block'])}</code>.</p>
+{R['n_cases']['calibration']} separate calibration recordings ({_esc(_variation_note(R))}). Block: <code>{_esc(R['block'])}</code>.</p>
 <ul>{notes}</ul>
 <h2>Targets</h2>{tgt_html}
 <h2>Stage 1: detection (MLP1, amplitude harmonics {tr['amplitude_harmonics']})</h2>
