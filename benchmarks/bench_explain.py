@@ -19,7 +19,10 @@ Scores: right physics named first, parameter within 10 % (timing within
 found (<= 5 %), out-of-library effects reported unexplained with a crank
 window of IoU >= 0.5 with the true one (the crank extent where the added
 impact's own cycle-averaged energy is above 25 % of its peak, in the band
-explain reports).
+explain reports). The truth model (the library effect at its true value; the
+model as given for the others) is scored beside the fit with explain's own
+yardstick (``reference_models``): its held-out residual is what a perfect
+answer would leave, printed beside the held-out figures.
 
 Resumable: each finished trial is a JSON file in ``OUT/trials``; rerunning
 skips them. ``--trials N`` sets how many; ``--summary`` only prints.
