@@ -300,7 +300,8 @@ class Selector:
 
     # -- fitting ------------------------------------------------------------
     def fit(self, names: list[str], start_models: list[dict], label: str = "") -> FitResult:
-        """Bounded least squares of the parameters of ``names`` from the best of ``start_models``."""
+        """Bounded least squares of the parameters of ``names`` from the best of ``start_models``
+        (post-simulation filters only: from each of them, the best end kept)."""
         import time
         t0 = time.perf_counter()
         names = list(names)
