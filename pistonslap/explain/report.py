@@ -161,7 +161,7 @@ def _figures(out: Path, extras) -> list[tuple[str, str]]:
         order = np.argsort(prof["values"])
         ax.plot(np.asarray(prof["values"])[order], np.asarray(prof["chi2"])[order], "o-")
         ax.axvspan(pv["ci95"][0], pv["ci95"][1], color="C2", alpha=0.2, label="CI95")
-        ax.axvline(pv["value"], color="C2")
+        ax.axvline(pv["value"], color="C2", label=f"fitted ({prof.get('estimate', 'lowest point')})")
         ax.set_xlabel(f"{pname} ({pv['unit']})")
         ax.set_ylabel("chi2 (fit operating points)")
         ax.legend()
