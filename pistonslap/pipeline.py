@@ -926,6 +926,8 @@ def _run(args) -> int:
         over["engine"] = args.engine
     if args.update_model:
         over["model_update"] = "explain"
+    if args.variation is not None:
+        over["variation"] = args.variation
     cfg = RunConfig.quick(**over) if args.quick else RunConfig(**over)
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", args.workers, ">= 1")
@@ -963,5 +965,9 @@ def register(subparsers) -> None:
                    help="first run `explain` on the calibration recordings and train on the engine it "
                         "returns (adds an explain run and a new training study; the whole run took 74 min "
                         "cold on 2 cores)")
+    p.add_argument("--variation", choices=("correlated", "independent"),
+                   help="how the simulated training features are varied: with the covariance "
+                        "measured on the calibration recordings (default 'correlated') or each "
+                        "harmonic on its own ('independent', the seed's design)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)

@@ -186,11 +186,16 @@ def test_run_config_checks_the_referencing_options():
         RunConfig(level_reference=True)   # the pre-0.2 boolean: name the choices instead
     # the default calibration set covers every point of the test design
     assert len(RunConfig().calibration_points) == 9
+    with pytest.raises(ConfigError, match="variation.*'independent', 'correlated'"):
+        RunConfig(variation="gaussian")
 
 
 def test_run_cli_reports_bad_options(capsys):
     assert main(["run", "--workers", "0"]) == 2
     assert "--workers" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--variation", "gaussian"])
+    assert e.value.code == 2 and "--variation" in capsys.readouterr().err
 
 
 def _diag(p, slap, cyl, sev):
