@@ -218,8 +218,9 @@ def _update_notes(update) -> list[str]:
 def _variation_note(R) -> str:
     v = R.get("variation") or {}
     if v.get("mode") == "correlated":
-        return (f"amplitudes varied with the measured covariance of their logarithms, "
-                f"{v.get('log_amplitude_modes')} modes; phases harmonic by harmonic")
+        return (f"amplitudes varied with the measured covariance of their logarithms, from "
+                f"{v.get('log_amplitude_modes')} recordings' deviations from their point's mean; "
+                "phases harmonic by harmonic")
     return "each harmonic varied on its own by its measured spread (the seed)"
 
 
