@@ -53,10 +53,10 @@ def smoothed_minimum(u, chi2, bandwidth: float, n_grid: int = 401, min_points: i
         d = u - g
         w = np.exp(-0.5 * (d / bandwidth) ** 2)
         near = w >= 0.05
-        if near.sum() < min_points or not (np.any(d[near] < 0) and np.any(d[near] > 0)) \
-                and not np.any(np.abs(d[near]) < 1e-12):
-            continue
-        if np.unique(np.round(u[near], 9)).size < 3:
+        dn = d[near]
+        # a point at g, or points on both sides of it; and three distinct abscissae
+        supported = np.any(np.abs(dn) < 1e-12) or (np.any(dn < 0) and np.any(dn > 0))
+        if dn.size < min_points or not supported or np.unique(np.round(u[near], 9)).size < 3:
             continue
         sw = np.sqrt(w)
         A = np.column_stack([np.ones_like(d), d, d * d]) * sw[:, None]

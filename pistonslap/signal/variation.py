@@ -48,21 +48,28 @@ def feature_variation_std(features, groups=None, *, relative: bool = True, ddof:
     g = np.zeros(F.shape[0], dtype=int) if groups is None else np.asarray(groups)
     if g.shape != (F.shape[0],):
         raise SignalError(f"groups: expected shape ({F.shape[0]},), got {g.shape}")
-    ss = np.zeros(F.shape[1])
+    dev, mean, dof = _within_group(F, g, ddof)
+    if relative:
+        scale = np.abs(mean)
+        dev = np.divide(dev, scale, out=np.zeros_like(dev), where=scale > 0)
+    return np.sqrt(np.sum(dev ** 2, axis=0) / dof)
+
+
+def _within_group(X, g, ddof: int = 1):
+    """Deviations of each row from its group's mean (zero for groups of ``ddof`` rows or
+    fewer), each row's group mean, and the pooled degrees of freedom."""
+    dev, mean = np.zeros_like(X), np.zeros_like(X)
     dof = 0
     for lab in np.unique(g):
-        Fg = F[g == lab]
-        if Fg.shape[0] <= ddof:
+        m = g == lab
+        if m.sum() <= ddof:
             continue
-        dev = Fg - Fg.mean(axis=0)
-        if relative:
-            scale = np.abs(Fg.mean(axis=0))
-            dev = np.divide(dev, scale, out=np.zeros_like(dev), where=scale > 0)
-        ss += np.sum(dev ** 2, axis=0)
-        dof += Fg.shape[0] - ddof
+        mean[m] = X[m].mean(axis=0)
+        dev[m] = X[m] - mean[m]
+        dof += int(m.sum()) - ddof
     if dof <= 0:
         raise SignalError(f"need at least {ddof + 1} recordings of one operating point to measure variation")
-    return np.sqrt(ss / dof)
+    return dev, mean, dof
 
 
 def feature_variation_modes(features, groups=None, *, floor: float = 1e-12) -> np.ndarray:
@@ -96,17 +103,7 @@ def feature_variation_modes(features, groups=None, *, floor: float = 1e-12) -> n
     g = np.zeros(F.shape[0], dtype=int) if groups is None else np.asarray(groups)
     if g.shape != (F.shape[0],):
         raise SignalError(f"groups: expected shape ({F.shape[0]},), got {g.shape}")
-    L = np.log(np.maximum(F, floor))
-    D = np.zeros_like(L)
-    dof = 0
-    for lab in np.unique(g):
-        m = g == lab
-        if m.sum() < 2:
-            continue
-        D[m] = L[m] - L[m].mean(axis=0)
-        dof += int(m.sum()) - 1
-    if dof <= 0:
-        raise SignalError("need at least 2 recordings of one operating point to measure variation")
+    D, _, dof = _within_group(np.log(np.maximum(F, floor)), g, 1)
     return D / np.sqrt(dof)
 
 
