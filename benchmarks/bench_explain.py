@@ -22,7 +22,12 @@ impact's own cycle-averaged energy is above 25 % of its peak, in the band
 explain reports). The truth model (the library effect at its true value; the
 model as given for the others) is scored beside the fit with explain's own
 yardstick (``reference_models``): its held-out residual is what a perfect
-answer would leave, printed beside the held-out figures.
+answer would leave, printed beside the held-out figures. Its forward
+likelihood-ratio test at the fit points (``reference_models.truth.test``)
+says whether the recordings could tell the true effect from noise at all
+(a draw can be too weak to show): the right-first and parameter figures are
+printed over every library trial (the targets) and again over the detectable
+ones (what the search itself achieved).
 
 Resumable: each finished trial is a JSON file in ``OUT/trials``; rerunning
 skips them. ``--trials N`` sets how many; ``--summary`` only prints.
@@ -294,6 +299,9 @@ def score(truth: dict, rep: dict) -> dict:
            "truth_reduction": (1 - ht / hb) if (hb and ht is not None) else None}
     if kind == "library":
         out["right_first"] = first == truth["effect"]
+        # could these recordings tell the truth from noise at all? explain's own forward
+        # test of the true term at the fit points (None: a report without it)
+        out["detectable"] = (tr.get("test") or {}).get("passes")
         kp = KEY_PARAM[truth["effect"]]
         tv = truth["values"][kp]
         if first == truth["effect"]:
@@ -400,6 +408,17 @@ def summarize(rows: list[dict]) -> str:
                      f"{frac([r['truth_reduction'] >= 0.5 for r in tru])}")
         lines.append("  held-out residual down >= 50% or no more than 10% above the truth model's: "
                      f"{frac([r['held_out_reduction'] >= 0.5 or r['held_out_after'] <= 1.1 * r['held_out_truth'] for r in tru])}")
+    det = [r for r in lib if r.get("detectable") is not None]
+    if det:
+        yes = [r for r in det if r["detectable"]]
+        lines.append(f"  the truth passes explain's own test at the fit points (detectable) in "
+                     f"{frac([r['detectable'] for r in det])}; of those: right physics first "
+                     f"{frac([r['right_first'] for r in yes])}, parameter within 10% "
+                     f"{frac([r['param_ok'] for r in yes])}")
+        no = [r for r in det if not r["detectable"]]
+        if no:
+            lines.append("  not detectable: " + "; ".join(
+                f"trial {r.get('trial', '?')} {r['effect']} -> {r['first']}" for r in no))
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
     lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")

@@ -113,6 +113,11 @@ def test_sensor_resonance_is_found_and_fitted(env):
     assert refs["as given"]["fit"] == pytest.approx(res["before"])
     assert refs["truth"]["fit"] < 0.5 * res["before"]
     assert refs["truth"]["model"] == {"sensor_resonance": true}
+    # a one-term reference carries explain's own forward test of that term at the fit points
+    t = refs["truth"]["test"]
+    assert t["candidate"] == "sensor_resonance" and t["passes"]
+    assert t["lr_drop"] > t["lr_threshold"] > 0 and t["explained"] > 0.6
+    assert "test" not in refs["as given"]
 
 
 def test_reference_models_are_checked_against_the_library():

@@ -458,3 +458,31 @@ def test_the_best_fit_that_explains_none_of_the_located_excess_gives_way_to_one_
     assert steps == [("reject", "knob"), ("add", "dial")]
     assert list(res.model) == ["dial"]
     assert res.model["dial"]["d"] == pytest.approx(4.0, abs=0.3)
+
+
+class _ModeProblem(_AnalyticProblem):
+    """Stands in for a problem whose filter bank spans 400-11000 Hz."""
+
+    class _F:
+        bands_hz = np.array([[400.0, 800.0], [6400.0, 11000.0]])
+
+    rec_features = [_F()]
+
+
+def test_a_filter_screen_point_is_refined_on_a_local_grid():
+    from pistonslap.explain.library import BlockMode, SensorResonance
+    sel = Selector(_ModeProblem(x_true=1.0, amp=1.0), [0], SelectorSettings(filter_grid=36))
+    g = {"frequency_hz": 4000.0, "damping_ratio": 0.0123, "coupling": 1.5}
+    local = sel._filter_local(BlockMode(), g)
+    assert g not in local and len(local) == 5 * 3 * 3 - 1
+    step = (11000.0 / 400.0) ** (1 / 35)          # the coarse grid's frequency ratio
+    fs = sorted({v["frequency_hz"] for v in local})
+    assert fs[0] == pytest.approx(4000.0 / step ** 0.5) and fs[-1] == pytest.approx(4000.0 * step ** 0.5)
+    assert sorted({v["coupling"] for v in local}) == pytest.approx([0.9, 1.5, 2.4])
+    zs = sorted({v["damping_ratio"] for v in local})
+    assert zs[0] < 0.0123 < zs[-1] and all(0.005 <= z <= 0.1 for z in zs)
+    # within bounds at the edges: a negative coupling near -0.9 and a sensor resonance
+    edge = sel._filter_local(BlockMode(), {"frequency_hz": 10900.0, "damping_ratio": 0.1, "coupling": -0.8})
+    assert all(-0.9 <= v["coupling"] <= 8.0 and v["frequency_hz"] <= 11000.0 for v in edge)
+    sr = sel._filter_local(SensorResonance(), {"frequency_hz": 5000.0, "damping_ratio": 0.05})
+    assert all("coupling" not in v for v in sr) and len(sr) == 5 * 3 - 1

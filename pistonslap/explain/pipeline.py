@@ -234,7 +234,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                     "load_Nm": ops[i][1], "role": "fit" if i in fit_ops else "held_out",
                     "before": residual_summary([base_all[i]]), "after": residual_summary([after_all[i]])}
                    for i in all_ops],
-               "reference_models": _score_references(problem, refs_in, all_ops, fit_ops, held),
+               "reference_models": _score_references(problem, refs_in, all_ops, fit_ops, held, selector),
                "measure": "mean squared z over crank-window x band cells, scatter features and "
                           "cylinder-pressure features (1 = at the recording's noise floor plus "
                           "the model floor)"}
@@ -316,8 +316,16 @@ def _check_model(field_name: str, model, lib) -> dict:
     return out
 
 
-def _score_references(problem, refs: dict, all_ops, fit_ops, held) -> dict:
-    """Residual of each reference model at every operating point (same measure as the report's)."""
+def _score_references(problem, refs: dict, all_ops, fit_ops, held, selector=None) -> dict:
+    """Residual of each reference model at every operating point (same measure as the report's).
+
+    A one-term reference also gets ``test``: the forward step's likelihood-ratio test
+    of that term at the fit points, as :meth:`.selector.Selector.select` would judge it
+    (drop on the term's own features against its "absent" reference, the Bonferroni
+    threshold of a first step over the whole library, and the share of the located
+    excess it explains). A reference that fails it could not be told from noise by
+    these recordings, whatever the search found.
+    """
     out = {}
     for label, m in refs.items():
         comps = problem.compare([m], all_ops, f"reference model {label}")[0]
@@ -326,7 +334,25 @@ def _score_references(problem, refs: dict, all_ops, fit_ops, held) -> dict:
                       "held_out": residual_summary([comps[i] for i in held]) if held else None,
                       "per_operating_point": {problem.op_labels[i]: residual_summary([comps[i]])
                                               for i in all_ops}}
+        if selector is not None and len(m) == 1:
+            out[label]["test"] = _reference_test(selector, m)
     return out
+
+
+def _reference_test(selector, model: dict) -> dict:
+    name = next(iter(model))
+    cand = selector.p.library[name]
+    base = selector.evaluate({}, "the model as given")
+    ref = selector.absent(base, name)
+    f = selector.evaluate(model, f"reference {name}")
+    drop = selector.lr_drop(ref, f, name)
+    thr = selector.lr_threshold(cand.n_params, len(selector.p.library))
+    remaining = selector.excess_on_mask(base.comparisons)
+    explained = ((selector.excess_on_mask(ref.comparisons) - selector.excess_on_mask(f.comparisons))
+                 / remaining if remaining > 1e-9 else 0.0)
+    return {"candidate": name, "lr_drop": float(drop), "lr_threshold": float(thr),
+            "explained": float(explained),
+            "passes": bool(drop >= thr and explained >= selector.st.min_explained)}
 
 
 def _fmt(x):

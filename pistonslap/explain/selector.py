@@ -98,6 +98,9 @@ class SelectorSettings:
     #: 7112 Hz, so a block mode pinned at its coupling bound won the benchmark trial; at 36
     #: (10 % steps) it is named, 6482 Hz
     filter_grid: int = 36
+    #: refine each of a filter's ``filter_starts`` best coarse points on a local grid
+    #: (:meth:`Selector._filter_local`, 44 points each; no simulation)
+    filter_refine: bool = True
     #: a shortlisted model candidate after the first is fitted only when its screen score
     #: is at least this share of the chi-square drop the best fit so far reaches at the
     #: screening points (a fit costs simulations at every fit point; 0: fit them all)
@@ -617,11 +620,7 @@ class Selector:
     def _filter_grid(self, cand, current: dict):
         """Grid of trial values for a filter candidate (frequency x damping x coupling)."""
         pars = {p.name: p for p in cand.parameters}
-        fr = pars["frequency_hz"]
-        bands = self.p.rec_features[0].bands_hz
-        fmax = min(fr.hi, float(bands[-1][1]))
-        fmin = max(fr.lo, float(bands[0][0]))
-        freqs = np.geomspace(fmin, fmax, self.st.filter_grid)
+        freqs = self._filter_freqs(cand)
         damps = [pars["damping_ratio"].from_unit(0.3), pars["damping_ratio"].from_unit(0.75)]
         grid = []
         for f in freqs:
@@ -632,6 +631,47 @@ class Selector:
                 else:
                     grid.append({"frequency_hz": float(f), "damping_ratio": float(d)})
         return grid
+
+    def _filter_local(self, cand, g: dict) -> list[dict]:
+        """A finer grid around filter screen point ``g``: frequency within half a coarse
+        step either side (5 points), damping a sixth of its unit range either side, the
+        coupling scaled by 0.6 and 1.6 (kept within bounds). The coarse grid's 10 %
+        frequency steps are wider than a light mode's half-power band (2 zeta: 2.7 % at
+        zeta 0.0135), so its best point can sit on the flank of a narrow resonance
+        (benchmark seed 3 trial 4: screen score 7.7 against the true mode's 13.7)."""
+        pars = {p.name: p for p in cand.parameters}
+        fs = self._filter_freqs(cand)
+        step = (fs[-1] / fs[0]) ** (0.5 / max(fs.size - 1, 1))     # half a coarse step
+        freqs = [g["frequency_hz"] * step ** t for t in (-1.0, -0.5, 0.0, 0.5, 1.0)]
+        dz = pars["damping_ratio"]
+        ud = dz.to_unit(g["damping_ratio"])
+        damps = sorted({dz.from_unit(min(max(ud + d, 0.0), 1.0)) for d in (-1 / 6, 1 / 6)}
+                       | {g["damping_ratio"]})
+        if "coupling" in pars:
+            cp = pars["coupling"]
+            coups = sorted({min(max(g["coupling"] * m, cp.lo), cp.hi) for m in (0.6, 1.0, 1.6)})
+        else:
+            coups = [None]
+        fr = pars["frequency_hz"]
+        out = []
+        for f in freqs:
+            f = min(max(f, fr.lo), fr.hi)
+            for d in damps:
+                for c in coups:
+                    v = {"frequency_hz": float(f), "damping_ratio": float(d)}
+                    if c is not None:
+                        v["coupling"] = float(c)
+                    if v != g:
+                        out.append(v)
+        return out
+
+    def _filter_freqs(self, cand) -> np.ndarray:
+        """The coarse grid's frequencies (Hz): log-spaced over the bands, within bounds."""
+        fr = {p.name: p for p in cand.parameters}["frequency_hz"]
+        bands = self.p.rec_features[0].bands_hz
+        fmax = min(fr.hi, float(bands[-1][1]))
+        fmin = max(fr.lo, float(bands[0][0]))
+        return np.geomspace(fmin, fmax, self.st.filter_grid)
 
     def _grid_row(self, current: FitResult, name: str, pts: list, store: bool = True) -> dict:
         """Screen row of a one-parameter model candidate from ``pts`` = [(u, residual), ...]
@@ -721,6 +761,13 @@ class Selector:
                 models = [{**current.model, name: g} for g in grid]
                 comps = self.p.compare(models, self.ops, f"screen {name}")
                 chis = [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
+                if self.st.filter_refine:
+                    local = [g for b in _distinct_best(grid, chis, self.st.filter_starts)
+                             for g in self._filter_local(cand, b)]
+                    comps = self.p.compare([{**current.model, name: g} for g in local], self.ops,
+                                           f"screen {name} (refined)")
+                    grid = grid + local
+                    chis = chis + [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
                 i = int(np.argmin(chis))
                 rows.append({"candidate": name, "score": chi0_all - chis[i], "start": grid[i],
                              "starts": _distinct_best(grid, chis, self.st.filter_starts),
