@@ -43,3 +43,17 @@ def test_bad_input_is_named():
         smoothed_minimum([0.1, 0.2, 0.3], [1.0, 0.5, 1.0], 0.0)
     with pytest.raises(ValueError, match="one length"):
         smoothed_minimum([0.1, 0.2, 0.3], [1.0, 0.5], 0.1)
+
+
+def test_three_sparse_points_do_not_make_a_minimum():
+    # benchmark seed 3 trial 22 (ignition timing): a dense, rough valley near u 0.1-0.2 and
+    # three sparse points further on; a quadratic through those three alone dips to ~300
+    # near u 0.41, below the valley's smoothed ~335, where the simulation then gave 434
+    u = np.array([0.041667, 0.122, 0.125, 0.128, 0.135259, 0.148629, 0.16875, 0.208333, 0.291667,
+                  0.375, 0.458333, 0.5, 0.541667, 0.625, 0.708333, 0.791667, 0.875, 0.958333])
+    c = np.array([362.7, 364.1, 247.3, 398.2, 353.1, 370.8, 302.1, 376.8, 351.7, 382.5, 434.4,
+                  774.8, 866.0, 1087.1, 1199.2, 1144.0, 1080.6, 1555.8])
+    got = smoothed_minimum(u, c, 0.03)
+    assert got is not None and 0.1 <= got <= 0.21
+    # the old support rule (three points) takes the overshoot
+    assert smoothed_minimum(u, c, 0.03, min_points=3) > 0.35

@@ -15,7 +15,7 @@ import numpy as np
 __all__ = ["smoothed_minimum"]
 
 
-def smoothed_minimum(u, chi2, bandwidth: float, n_grid: int = 401, min_points: int = 3):
+def smoothed_minimum(u, chi2, bandwidth: float, n_grid: int = 401, min_points: int = 5):
     """Unit coordinate of the minimum of a LOESS fit to ``chi2(u)``, or None.
 
     Parameters
@@ -29,6 +29,10 @@ def smoothed_minimum(u, chi2, bandwidth: float, n_grid: int = 401, min_points: i
     min_points : int
         Points of kernel weight >= 0.05 a grid point needs, on both sides of it
         (interpolation only: a quadratic through a tight cluster extrapolates wildly).
+        5 leaves the local quadratic two degrees of freedom: through only three points
+        it interpolates exactly and overshoots between sparse ones (benchmark seed 3
+        trial 22: a dip to 301 between evaluated 382 and 434, the lowest point 247
+        elsewhere; ignition moved from -7.5 to -1.5 deg against a true -5.6).
 
     Returns
     -------
