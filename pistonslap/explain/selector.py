@@ -898,6 +898,9 @@ class Selector:
     def select(self, base: FitResult | None = None) -> FitResult:
         st = self.st
         cur = base or self.evaluate({}, "base model")
+        #: every model the forward steps accepted: backward pruning reuses one instead of
+        #: refitting when the rest is exactly it (same terms, same values)
+        forward = [cur]
         self.history.append({"step": "start", "model": [], "chi2": cur.chi2, "bic": cur.bic})
         rejected: set = set()
         while len(cur.model) < st.max_terms:
@@ -1024,6 +1027,7 @@ class Selector:
             # a one-parameter refit holds the earlier terms fixed: keep their intervals
             f.ci95 = {**{n: v for n, v in cur.ci95.items() if n in f.model}, name: f.ci95.get(name, {})}
             cur = f
+            forward.append(cur)
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
             self.evidence = cur_evidence
@@ -1034,7 +1038,12 @@ class Selector:
             changed = False
             for name in list(cur.model):
                 rest = {n: v for n, v in cur.model.items() if n != name}
-                f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
+                # the rest without the term just added is the model it was added to, when
+                # the forward step held the earlier terms (one-parameter refits do): that
+                # fit is the refit, and its test the forward one (no simulation)
+                f = next((m for m in forward if m.model == rest), None)
+                if f is None:
+                    f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
                 drop = self.lr_drop(self.absent(f, name), cur, name)
                 n_tests = getattr(self, "evidence", {}).get(name, {}).get("tests", len(self.p.library))
                 thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
