@@ -156,24 +156,6 @@ def test_pruning_keeps_two_needed_terms_by_the_forward_test():
     for h in tries:   # the drop is the one the forward step would see: far above the threshold
         assert h["lr_drop"] > 10 * h["lr_threshold"]
     assert not [h for h in sel.history if h["step"] == "prune"]
-    # the term added last is tested against the model it was added to (no refit): the
-    # forward step's own drop
-    last = [h for h in sel.history if h["step"] == "add"][-1]
-    again = next(h for h in tries if h["candidate"] == last["candidate"])
-    assert again["lr_drop"] == pytest.approx(last["lr_drop"], rel=1e-12)
-
-
-def test_pruning_the_last_term_reuses_the_forward_fit():
-    prob = _TwoKnobProblem(k_true=4.0, d_true=6.0, a=0.3, b=0.2)
-    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4))
-    labels = []
-    fit = sel.fit
-    sel.fit = lambda names, starts, label="": labels.append(label) or fit(names, starts, label)
-    res = sel.select()
-    added = [h["candidate"] for h in sel.history if h["step"] == "add"]
-    assert len(res.model) == 2 and len(added) == 2
-    # only the first term's rest (the second alone) is refitted
-    assert [lb for lb in labels if lb.startswith("prune")] == [f"prune {added[0]}"]
 
 
 def test_pruning_removes_a_term_that_adds_nothing_to_the_refitted_rest():

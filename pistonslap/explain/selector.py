@@ -898,9 +898,6 @@ class Selector:
     def select(self, base: FitResult | None = None) -> FitResult:
         st = self.st
         cur = base or self.evaluate({}, "base model")
-        #: every model the forward steps accepted: backward pruning reuses one instead of
-        #: refitting when the rest is exactly it (same terms, same values)
-        forward = [cur]
         self.history.append({"step": "start", "model": [], "chi2": cur.chi2, "bic": cur.bic})
         rejected: set = set()
         while len(cur.model) < st.max_terms:
@@ -1027,23 +1024,21 @@ class Selector:
             # a one-parameter refit holds the earlier terms fixed: keep their intervals
             f.ci95 = {**{n: v for n, v in cur.ci95.items() if n in f.model}, name: f.ci95.get(name, {})}
             cur = f
-            forward.append(cur)
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
             self.evidence = cur_evidence
         # backward pruning with warm starts: the rest refitted without the term, then the
-        # forward step's test (same reference, features, phi and Bonferroni count) on it
+        # forward step's test (same reference, features, phi and Bonferroni count) on it.
+        # The rest is refitted even when it is the model the last term was added to: on a
+        # chaotic profile the warm refit can find a lower point, and then the term may go
+        # (a block mode added after a pin offset was pruned so, main job --update-model,
+        # session 11); reusing the forward fit saves ~15 simulations at nine points
         changed = True
         while changed and len(cur.model) > 1:
             changed = False
             for name in list(cur.model):
                 rest = {n: v for n, v in cur.model.items() if n != name}
-                # the rest without the term just added is the model it was added to, when
-                # the forward step held the earlier terms (one-parameter refits do): that
-                # fit is the refit, and its test the forward one (no simulation)
-                f = next((m for m in forward if m.model == rest), None)
-                if f is None:
-                    f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
+                f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
                 drop = self.lr_drop(self.absent(f, name), cur, name)
                 n_tests = getattr(self, "evidence", {}).get(name, {}).get("tests", len(self.p.library))
                 thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
