@@ -282,3 +282,23 @@ def test_a_later_pressure_peak_and_a_scattered_one_are_significant():
     # off: no pressure features
     off = compare_all([early], [model], CompareSettings(pressure=False))[0]
     assert off.pressure_z.size == 0 and off.residual_vector().size == off.z.size + off.scatter_z.size
+
+
+def test_the_gain_fit_minimises_the_full_chi2_computed_once_per_recording():
+    # the gain fit evaluates only the gain-dependent cells (locate._chi2_at); it must give
+    # the chi2 the full comparison at that gain gives, and its gain must be the minimum
+    from pistonslap.explain.locate import _chi2_at, _comparison, _gain_free
+    spec, st = FeatureSpec(), CompareSettings()
+    sims = [align(synth(seed=1, n_cycles=2), spec), align(synth(seed=4, speed_rpm=3000.0, n_cycles=2), spec)]
+    recs = [align(synth(seed=2, gain=1.4, cycle_jitter=0.2), spec),
+            align(synth(seed=5, speed_rpm=3000.0, gain=1.4, cycle_jitter=0.2), spec)]
+    parts = [_gain_free(r, s, st) for r, s in zip(recs, sims)]
+    for lg in (-0.7, 0.0, 0.31, 1.2):
+        for g in parts:
+            assert _chi2_at(g, lg, st) == _comparison(g, lg, st).chi2
+    comps = compare_all(recs, sims, st)
+    lg = np.log(comps[0].gain)
+    assert comps[0].gain == comps[1].gain            # one gain shared by the recordings
+    best = sum(c.chi2 for c in comps)
+    for d in (-0.01, 0.01):
+        assert best <= sum(_comparison(g, lg + d, st).chi2 for g in parts) + 1e-9

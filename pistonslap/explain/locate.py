@@ -185,8 +185,22 @@ def model_spread(ref: Aligned, shrink_dof: float = 6.0) -> np.ndarray:
     return s2 * n
 
 
-def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings,
-                 rec_stats=None, model_var=None, sim_ref: Aligned | None = None) -> Comparison:
+@dataclass
+class _GainFree:
+    """What a comparison needs that does not depend on the sensor gain (computed once per
+    recording and simulation; the gain fit then evaluates only :func:`_cells`)."""
+    m_rec: np.ndarray
+    sim_mean: np.ndarray
+    sigma: np.ndarray
+    f_rec: np.ndarray
+    tiny: np.ndarray
+    quiet: np.ndarray
+    scatter: tuple          #: (sz, sr, sm)
+    pressure: tuple         #: (pz, psz, pinfo)
+
+
+def _gain_free(rec: Aligned, sim: Aligned, st: CompareSettings, rec_stats=None, model_var=None,
+               sim_ref: Aligned | None = None) -> _GainFree:
     if rec.energy.shape[0] != sim.energy.shape[0] or rec.energy.shape[2] != sim.energy.shape[2]:
         raise ValueError("recording and simulation features have different shapes")
     m_rec, s2_rec = rec_stats if rec_stats is not None else _log_mean_se(rec.energy, st.shrink_dof)
@@ -194,21 +208,12 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
         # the simulation's own cycle-to-cycle scatter (from a reference run of the model
         # as given, fixed for all candidates) over the cycles this simulation averages
         s2_rec = s2_rec + np.asarray(model_var) / max(sim.n_cycles, 1)
-    g2 = math.exp(2 * ln_gain)
-    model = g2 * sim.energy.mean(axis=1)
-    diff = m_rec - model
-    noise = np.maximum(np.percentile(diff, st.noise_percentile, axis=1), 0.0)
-    noise = np.minimum(noise, np.percentile(m_rec, st.noise_percentile, axis=1))
-    model_e = model + noise[:, None]
     tiny = 1e-6 * np.median(m_rec, axis=1, keepdims=True)
-    f_rec = np.log(m_rec + tiny)
-    f_mod = np.log(model_e + tiny)
     # only the recording's scatter and the model floor set sigma: letting a simulation's
     # own cycle-to-cycle spread widen it would let any candidate that adds variation
     # "improve" the fit by loosening the yardstick (its spread is compared through the
     # scatter features instead)
     sigma = np.sqrt(s2_rec + st.model_floor ** 2)
-    z = (f_rec - f_mod) / sigma
     # loud windows: in the top fraction and well above the band's quiet level (noise
     # windows have a large log-energy scatter of their own)
     quiet = np.percentile(m_rec, st.noise_percentile, axis=1)
@@ -225,8 +230,35 @@ def _compare_one(rec: Aligned, sim: Aligned, ln_gain: float, st: CompareSettings
         sz = np.where(loud.any(axis=1), _spread_z(sr, sm, dof_r, dof_m, st.scatter_floor), 0.0)
     else:
         sz = np.zeros(rec.energy.shape[0])
-    pz, psz, pinfo = _pressure_z(rec, sim, sim_ref, st)
-    return Comparison(f_rec=f_rec, f_model=f_mod, sigma=sigma, z=z, excess=m_rec - model_e,
+    return _GainFree(m_rec=m_rec, sim_mean=sim.energy.mean(axis=1), sigma=sigma,
+                     f_rec=np.log(m_rec + tiny), tiny=tiny, quiet=quiet, scatter=(sz, sr, sm),
+                     pressure=_pressure_z(rec, sim, sim_ref, st))
+
+
+def _cells(g: _GainFree, ln_gain: float, st: CompareSettings):
+    """(model energy, noise, f_model, z) of the crank-window x band cells at ``ln_gain``."""
+    model = math.exp(2 * ln_gain) * g.sim_mean
+    diff = g.m_rec - model
+    noise = np.maximum(np.percentile(diff, st.noise_percentile, axis=1), 0.0)
+    noise = np.minimum(noise, g.quiet)
+    model_e = model + noise[:, None]
+    f_mod = np.log(model_e + g.tiny)
+    return model_e, noise, f_mod, (g.f_rec - f_mod) / g.sigma
+
+
+def _chi2_at(g: _GainFree, ln_gain: float, st: CompareSettings) -> float:
+    """``Comparison.chi2`` at ``ln_gain`` without building the comparison (the same sum)."""
+    z = _cells(g, ln_gain, st)[3]
+    sz = g.scatter[0]
+    pz, psz, _ = g.pressure
+    return float(np.sum(np.concatenate([z.ravel(), sz, pz, psz]) ** 2))
+
+
+def _comparison(g: _GainFree, ln_gain: float, st: CompareSettings) -> Comparison:
+    model_e, noise, f_mod, z = _cells(g, ln_gain, st)
+    sz, sr, sm = g.scatter
+    pz, psz, pinfo = g.pressure
+    return Comparison(f_rec=g.f_rec, f_model=f_mod, sigma=g.sigma, z=z, excess=g.m_rec - model_e,
                       noise=noise, scatter_z=sz, scatter_rec=sr, scatter_model=sm, gain=math.exp(ln_gain),
                       pressure_z=pz, pressure_scatter_z=psz, pressure=pinfo)
 
@@ -304,12 +336,13 @@ def compare_all(recs: list[Aligned], sims: list[Aligned], settings: CompareSetti
     model_vars = list(model_vars) if model_vars is not None else [None] * n
     sim_refs = list(sim_refs) if sim_refs is not None else [None] * n
     stats = [_log_mean_se(r.energy, st.shrink_dof) for r in recs]
-    extra = list(zip(model_vars, sim_refs))
+    # everything but the cells is independent of the gain: computed once, not per trial gain
+    parts = [_gain_free(r, s, st, rs, mv, sr)
+             for r, s, rs, mv, sr in zip(recs, sims, stats, model_vars, sim_refs)]
     if ln_gain is None:
         if st.fit_gain:
             def cost(lg):
-                return sum(_compare_one(r, s, lg, st, rs, mv, sr).chi2
-                           for r, s, rs, (mv, sr) in zip(recs, sims, stats, extra))
+                return sum(_chi2_at(g, lg, st) for g in parts)
             # coarse scan first: the noise model makes the cost non-convex in g
             grid = np.linspace(-st.max_gain_ln, st.max_gain_ln, 25)
             costs = [cost(g) for g in grid]
@@ -320,8 +353,7 @@ def compare_all(recs: list[Aligned], sims: list[Aligned], settings: CompareSetti
             ln_gain = float(res.x) if res.fun <= costs[i] else float(grid[i])
         else:
             ln_gain = 0.0
-    return [_compare_one(r, s, ln_gain, st, rs, mv, sr)
-            for r, s, rs, (mv, sr) in zip(recs, sims, stats, extra)]
+    return [_comparison(g, ln_gain, st) for g in parts]
 
 
 @dataclass
