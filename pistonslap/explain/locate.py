@@ -122,12 +122,16 @@ class Comparison:
         return float(np.sum(self.residual_vector() ** 2))
 
     def residual_vector(self) -> np.ndarray:
-        return np.concatenate([self.z.ravel(), self.scatter_z, self.pressure_z,
-                               self.pressure_scatter_z])
+        return _residual_vector(self.z, self.scatter_z, self.pressure_z, self.pressure_scatter_z)
 
     def scatter_vector(self) -> np.ndarray:
         """The features of cycle-to-cycle scatter only (vibration bands, then pressure)."""
         return np.concatenate([np.asarray(self.scatter_z, float), self.pressure_scatter_z])
+
+
+def _residual_vector(z, scatter_z, pressure_z, pressure_scatter_z) -> np.ndarray:
+    """The residual's order: cells, band scatter, pressure, pressure scatter."""
+    return np.concatenate([np.ravel(z), scatter_z, pressure_z, pressure_scatter_z])
 
 
 def _log_mean_se(energy: np.ndarray, shrink_dof: float):
@@ -249,9 +253,7 @@ def _cells(g: _GainFree, ln_gain: float, st: CompareSettings):
 def _chi2_at(g: _GainFree, ln_gain: float, st: CompareSettings) -> float:
     """``Comparison.chi2`` at ``ln_gain`` without building the comparison (the same sum)."""
     z = _cells(g, ln_gain, st)[3]
-    sz = g.scatter[0]
-    pz, psz, _ = g.pressure
-    return float(np.sum(np.concatenate([z.ravel(), sz, pz, psz]) ** 2))
+    return float(np.sum(_residual_vector(z, g.scatter[0], g.pressure[0], g.pressure[1]) ** 2))
 
 
 def _comparison(g: _GainFree, ln_gain: float, st: CompareSettings) -> Comparison:
