@@ -486,3 +486,49 @@ def test_a_filter_screen_point_is_refined_on_a_local_grid():
     assert all(-0.9 <= v["coupling"] <= 8.0 and v["frequency_hz"] <= 11000.0 for v in edge)
     sr = sel._filter_local(SensorResonance(), {"frequency_hz": 5000.0, "damping_ratio": 0.05})
     assert all("coupling" not in v for v in sr) and len(sr) == 5 * 3 - 1
+
+
+class _Peak(ModelCandidate):
+    name = "peak"
+    kind = "filter"
+    parameters = (Parameter("frequency_hz", "Hz", 300.0, 11000.0, None, scale="log", start=2000.0),
+                  Parameter("damping_ratio", "1", 0.005, 0.1, None, scale="log", start=0.02))
+
+
+class _TwoPeakProblem(_ModeProblem):
+    """A filter whose residual has a deep narrow valley at 4130 Hz and a shallower one at
+    1000 Hz (each a few % wide in frequency, between coarse grid points)."""
+
+    def __init__(self):
+        super().__init__(x_true=0.0, amp=1.0)
+        self.library = {"peak": _Peak()}
+
+    def _comp(self, model):
+        c = super()._comp({})
+        v = model.get("peak")
+        h = 1.0
+        if v is not None:
+            lf = math.log(v["frequency_hz"])
+            h = 1.0 - 0.9 * math.exp(-((lf - math.log(4130.0)) / 0.02) ** 2) \
+                - 0.5 * math.exp(-((lf - math.log(1000.0)) / 0.02) ** 2)
+        c.z = (h * self.shape)[None, :]
+        return c
+
+
+def test_refined_filter_starts_stay_distinct_and_move_to_their_valleys():
+    sel = Selector(_TwoPeakProblem(), [0], SelectorSettings(filter_grid=36, filter_starts=3))
+    cur = sel.evaluate({})
+    row = next(r for r in sel._screen(cur, set()) if r["candidate"] == "peak")
+    fs = [s["frequency_hz"] for s in row["starts"]]
+    assert len(fs) == 3
+    # the best start sits in the deep valley, closer than the coarse grid's nearest point
+    coarse = np.geomspace(400.0, 11000.0, 36)
+    nearest = coarse[np.argmin(np.abs(np.log(coarse / 4130.0)))]
+    assert abs(math.log(fs[0] / 4130.0)) < abs(math.log(nearest / 4130.0))
+    assert row["start"] == row["starts"][0]
+    # another start found the second valley: refinement did not pull them together
+    assert any(abs(math.log(f / 1000.0)) < 0.05 for f in fs[1:])
+    off = SelectorSettings(filter_grid=36, filter_starts=3, filter_refine=False)
+    plain = next(r for r in Selector(_TwoPeakProblem(), [0], off)._screen(cur, set())
+                 if r["candidate"] == "peak")
+    assert row["score"] > plain["score"]

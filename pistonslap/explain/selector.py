@@ -98,8 +98,9 @@ class SelectorSettings:
     #: 7112 Hz, so a block mode pinned at its coupling bound won the benchmark trial; at 36
     #: (10 % steps) it is named, 6482 Hz
     filter_grid: int = 36
-    #: refine each of a filter's ``filter_starts`` best coarse points on a local grid
-    #: (:meth:`Selector._filter_local`, 44 points each; no simulation)
+    #: refine each of a filter's ``filter_starts`` best distinct coarse points on a local
+    #: grid (:meth:`Selector._filter_local`, 44 points each; no simulation): each start
+    #: moves to the best point of its own local grid
     filter_refine: bool = True
     #: a shortlisted model candidate after the first is fitted only when its screen score
     #: is at least this share of the chi-square drop the best fit so far reaches at the
@@ -761,16 +762,23 @@ class Selector:
                 models = [{**current.model, name: g} for g in grid]
                 comps = self.p.compare(models, self.ops, f"screen {name}")
                 chis = [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
+                # the starts are distinct on the coarse grid; refining moves each to the best
+                # point of its own local grid (so they stay apart)
+                seeds = _distinct_best(grid, chis, self.st.filter_starts)
+                starts = [(chis[grid.index(b)], b) for b in seeds]
                 if self.st.filter_refine:
-                    local = [g for b in _distinct_best(grid, chis, self.st.filter_starts)
-                             for g in self._filter_local(cand, b)]
-                    comps = self.p.compare([{**current.model, name: g} for g in local], self.ops,
-                                           f"screen {name} (refined)")
-                    grid = grid + local
-                    chis = chis + [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
-                i = int(np.argmin(chis))
-                rows.append({"candidate": name, "score": chi0_all - chis[i], "start": grid[i],
-                             "starts": _distinct_best(grid, chis, self.st.filter_starts),
+                    local = [[g for g in self._filter_local(cand, b)] for b in seeds]
+                    flat = [g for gs in local for g in gs]
+                    lcomps = self.p.compare([{**current.model, name: g} for g in flat], self.ops,
+                                            f"screen {name} (refined)")
+                    lchis = iter(float(np.sum(self.p.residual(c) ** 2)) for c in lcomps)
+                    for k, gs in enumerate(local):
+                        for g, c2 in zip(gs, lchis):
+                            if c2 < starts[k][0]:
+                                starts[k] = (c2, g)
+                best_chi, best = min(starts, key=lambda t: t[0])
+                rows.append({"candidate": name, "score": chi0_all - best_chi, "start": best,
+                             "starts": [g for _, g in sorted(starts, key=lambda t: t[0])],
                              "method": "grid"})
             elif cand.n_params == 1 and self.st.screen_grid > 0:
                 if current.model and self.st.rescreen == "superpose" and name in self._signatures:
