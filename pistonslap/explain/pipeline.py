@@ -347,9 +347,7 @@ def _reference_test(selector, model: dict) -> dict:
     f = selector.evaluate(model, f"reference {name}")
     drop = selector.lr_drop(ref, f, name)
     thr = selector.lr_threshold(cand.n_params, len(selector.p.library))
-    remaining = selector.excess_on_mask(base.comparisons)
-    explained = ((selector.excess_on_mask(ref.comparisons) - selector.excess_on_mask(f.comparisons))
-                 / remaining if remaining > 1e-9 else 0.0)
+    explained = selector.explained_share(ref, f, selector.excess_on_mask(base.comparisons))
     return {"candidate": name, "lr_drop": float(drop), "lr_threshold": float(thr),
             "explained": float(explained),
             "passes": bool(drop >= thr and explained >= selector.st.min_explained)}

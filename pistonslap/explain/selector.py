@@ -294,6 +294,13 @@ class Selector:
         comps = self.p.compare([model], self.ops, label)[0]
         return self._result(model, comps)
 
+    def explained_share(self, without: FitResult, with_: FitResult, remaining: float) -> float:
+        """Share of ``remaining`` (located excess chi2) that adding a term removes, from its
+        "absent" reference ``without`` to ``with_`` (0 when nothing remains)."""
+        if remaining <= 1e-9:
+            return 0.0
+        return (self.excess_on_mask(without.comparisons) - self.excess_on_mask(with_.comparisons)) / remaining
+
     def excess_on_mask(self, comps) -> float:
         if self.sig_mask is None:
             return float(sum(c.chi2 for c in comps))
@@ -767,15 +774,13 @@ class Selector:
                 seeds = _distinct_best(grid, chis, self.st.filter_starts)
                 starts = [(chis[grid.index(b)], b) for b in seeds]
                 if self.st.filter_refine:
-                    local = [[g for g in self._filter_local(cand, b)] for b in seeds]
-                    flat = [g for gs in local for g in gs]
-                    lcomps = self.p.compare([{**current.model, name: g} for g in flat], self.ops,
+                    local = [(k, g) for k, b in enumerate(seeds) for g in self._filter_local(cand, b)]
+                    lcomps = self.p.compare([{**current.model, name: g} for _, g in local], self.ops,
                                             f"screen {name} (refined)")
-                    lchis = iter(float(np.sum(self.p.residual(c) ** 2)) for c in lcomps)
-                    for k, gs in enumerate(local):
-                        for g, c2 in zip(gs, lchis):
-                            if c2 < starts[k][0]:
-                                starts[k] = (c2, g)
+                    for (k, g), c in zip(local, lcomps):
+                        c2 = float(np.sum(self.p.residual(c) ** 2))
+                        if c2 < starts[k][0]:
+                            starts[k] = (c2, g)
                 best_chi, best = min(starts, key=lambda t: t[0])
                 rows.append({"candidate": name, "score": chi0_all - best_chi, "start": best,
                              "starts": [g for _, g in sorted(starts, key=lambda t: t[0])],
@@ -1006,8 +1011,7 @@ class Selector:
                 else:
                     self.widen_ci(f, name)
                     excludes = self._ci_excludes_nominal(f, name)
-                    explained = ((self.excess_on_mask(ref.comparisons) - self.excess_on_mask(f.comparisons))
-                                 / remaining if remaining > 1e-9 else 0.0)
+                    explained = self.explained_share(ref, f, remaining)
                     verdicts = (explained >= st.min_explained and excludes, excludes, explained)
                 ok, excludes, explained = verdicts
                 self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
