@@ -45,14 +45,20 @@ def feature_variation_std(features, groups=None, *, relative: bool = True, ddof:
         raise SignalError(f"features: expected (n_recordings, n_features), got {F.shape}")
     if not np.all(np.isfinite(F)):
         raise SignalError("features contain NaN or infinite values")
-    g = np.zeros(F.shape[0], dtype=int) if groups is None else np.asarray(groups)
-    if g.shape != (F.shape[0],):
-        raise SignalError(f"groups: expected shape ({F.shape[0]},), got {g.shape}")
+    g = _group_labels(groups, F.shape[0])
     dev, mean, dof = _within_group(F, g, ddof)
     if relative:
         scale = np.abs(mean)
         dev = np.divide(dev, scale, out=np.zeros_like(dev), where=scale > 0)
     return np.sqrt(np.sum(dev ** 2, axis=0) / dof)
+
+
+def _group_labels(groups, n: int) -> np.ndarray:
+    """``groups`` as an array of ``n`` labels (all one group when None)."""
+    g = np.zeros(n, dtype=int) if groups is None else np.asarray(groups)
+    if g.shape != (n,):
+        raise SignalError(f"groups: expected shape ({n},), got {g.shape}")
+    return g
 
 
 def _within_group(X, g, ddof: int = 1):
@@ -100,9 +106,7 @@ def feature_variation_modes(features, groups=None, *, floor: float = 1e-12) -> n
         raise SignalError(f"features: expected (n_recordings, n_features), got {F.shape}")
     if not np.all(np.isfinite(F)) or np.any(F < 0):
         raise SignalError("features must be finite and >= 0 (amplitudes)")
-    g = np.zeros(F.shape[0], dtype=int) if groups is None else np.asarray(groups)
-    if g.shape != (F.shape[0],):
-        raise SignalError(f"groups: expected shape ({F.shape[0]},), got {g.shape}")
+    g = _group_labels(groups, F.shape[0])
     D, _, dof = _within_group(np.log(np.maximum(F, floor)), g, 1)
     return D / np.sqrt(dof)
 
