@@ -422,6 +422,12 @@ def summarize(rows: list[dict]) -> str:
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
     lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
+    # the IoU score does not see a library name given beside the unexplained ring
+    forced = [r for r in oot if r.get("found")]
+    lines.append(f"out-of-library trials that also named library physics (a forced name): "
+                 f"{frac([bool(r.get('found')) for r in oot])}   target none"
+                 + (" - " + "; ".join(f"trial {r.get('trial', '?')} {', '.join(r['found'])}" for r in forced)
+                    if forced else ""))
     cov = [r["ci_covers"] for r in lib if "ci_covers" in r]
     lines.append(f"CI95 covers the true value (right-first trials): {frac(cov)}")
     te = [r["seconds_explain"] for r in rows]

@@ -1,0 +1,41 @@
+"""The blinded benchmark's scoring (benchmarks/bench_explain.py): what each figure counts."""
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+_path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_explain.py"
+_spec = importlib.util.spec_from_file_location("bench_explain", _path)
+B = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(B)
+
+
+def _report(found=(), unexplained=()):
+    return {"found": [{"physics": n, "parameters": {}} for n in found],
+            "unexplained": [{"crank_deg": list(w), "band_hz": [3200.0, 6400.0]} for w in unexplained],
+            "verdict": "x", "residual": {"held_out_before": 2.0, "held_out_after": 1.0}}
+
+
+def _ool(trial, found=(), unexplained=()):
+    truth = {"kind": "out_of_library", "effect": "extra_impact", "window_deg": [200.0, 230.0]}
+    r = B.score(truth, _report(found, unexplained))
+    r.update({"trial": trial, "seconds_explain": 1.0, "timing": {}})
+    return r
+
+
+def test_circular_iou_wraps_over_720_deg():
+    assert B.circular_iou((700.0, 740.0), (700.0, 740.0)) == pytest.approx(1.0)
+    assert B.circular_iou((710.0, 730.0), (0.0, 10.0)) == pytest.approx(0.5)
+    assert B.circular_iou((100.0, 110.0), (300.0, 310.0)) == 0.0
+
+
+def test_out_of_library_scores_window_and_forced_name():
+    good = _ool(0, unexplained=[(200.0, 230.0)])
+    shifted = _ool(1, unexplained=[(250.0, 280.0)])
+    forced = _ool(2, found=["contact_stiffness"], unexplained=[(200.0, 220.0)])
+    assert good["unexplained_ok"] and not shifted["unexplained_ok"]
+    assert forced["unexplained_ok"]          # the IoU score alone does not see the name
+    text = B.summarize([good, shifted, forced])
+    assert "out-of-library unexplained with IoU >= 0.5: 67% (2/3)" in text
+    line = next(ln for ln in text.splitlines() if "forced name" in ln)
+    assert "33% (1/3)" in line and "trial 2 contact_stiffness" in line
