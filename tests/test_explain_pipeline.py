@@ -95,6 +95,26 @@ def test_null_says_nothing_missing(env):
     assert (out / "report.html").exists() and (out / "updated_engine.yaml").exists()
 
 
+def test_a_recording_sampled_slower_than_the_model_is_compared_on_common_bands(env):
+    # a 12.8 kHz recording cannot carry the simulation's bands above 5.76 kHz: both sides
+    # are compared on the bands the slower one has (this raised a shape error before)
+    from scipy.signal import resample_poly
+    rec = _truth(env)
+    chans = {}
+    for k, c in rec.channels.items():
+        y = resample_poly(c.data, 1, 2)
+        if k == "tacho":
+            y = np.where(y > 0.5 * np.max(c.data), np.max(c.data), 0.0)
+        chans[k] = Channel(y, c.fs / 2, c.unit, c.quantity, c.cylinder, c.location)
+    slow = Recording(rec.speed_rpm, rec.load_Nm, rec.engine, "measurement", chans)
+    rep = _run(env, [slow], ["sensor_resonance"], "slow_daq")
+    assert rep["verdict"] == "nothing missing", rep["mismatch"]
+    from pistonslap.explain.features import FeatureSpec
+    from pistonslap.explain.problem import _common_spec
+    bands = _common_spec(FeatureSpec(), [slow], 25600.0).bands_hz
+    assert max(hi for _, hi in bands) == pytest.approx(0.45 * 12800.0)
+    assert len(bands) == len(FeatureSpec().bands_hz) - 1
+
 def test_sensor_resonance_is_found_and_fitted(env):
     cand = library_by_name(["sensor_resonance"])[0]
     true = {"frequency_hz": 5200.0, "damping_ratio": 0.05}

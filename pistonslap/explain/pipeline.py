@@ -145,10 +145,10 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
     try:
         lib = library_by_name(st.library, engine) if st.library else default_library(engine)
         refs_in = {k: _check_model(f"reference_models.{k}", m, lib) for k, m in refs_in.items()}
-        say(f"[1/5] align: {len(recordings)} recording(s) on crank angle, "
-            f"{len(st.spec.bands_hz)} bands x {st.spec.n_windows} windows")
         problem = Problem(engine, recordings, lib, sim, st.spec, st.compare,
                           base_cycles=st.sim.cycles, progress=say)
+        say(f"[1/5] align: {len(recordings)} recording(s) on crank angle, "
+            f"{len(problem.spec.bands_hz)} bands x {problem.spec.n_windows} windows")
         n = len(recordings)
         ops = [(r.speed_rpm, r.load_Nm) for r in recordings]
         n_fit = st.n_fit or max(1, math.ceil(n / 3))

@@ -28,6 +28,21 @@ def model_key(model: dict) -> str:
                       sort_keys=True)
 
 
+def _common_spec(spec: FeatureSpec, recordings, sim_fs: float) -> FeatureSpec:
+    """``spec`` with the bands every recording and the simulation can carry.
+
+    Recording and simulation must be compared band for band; a band above
+    0.45 fs of the slowest-sampled signal is clipped or dropped for all
+    (a 12.8 kHz recording keeps 400-5760 Hz of a 25.6 kHz simulation's bank).
+    """
+    from dataclasses import replace
+    chans = [r[spec.channel] for r in recordings if spec.channel in r]
+    fs = min([float(c.fs) for c in chans] + [float(sim_fs)])
+    bands = tuple(spec.bands_for(fs))
+    lo, hi = spec.common_band_hz
+    return replace(spec, bands_hz=bands, common_band_hz=(lo, min(hi, 0.45 * fs)))
+
+
 class Problem:
     """Recordings + base engine + library + simulator.
 
@@ -52,7 +67,7 @@ class Problem:
         self.recordings = list(recordings)
         self.library = {c.name: c for c in library}
         self.simulator = simulator
-        self.spec = spec or FeatureSpec()
+        self.spec = _common_spec(spec or FeatureSpec(), self.recordings, simulator.settings.fs)
         self.settings = settings or CompareSettings()
         self.base_cycles = int(base_cycles)
         self.progress = progress or (lambda m: None)
