@@ -13,6 +13,8 @@ Layout (``format = "pistonslap.recording"``, ``format_version = 1``)::
 
 Conventional channel names: ``accel`` (m/s^2), ``tacho`` (V, once per
 revolution at cylinder-1 TDC), ``pressure_1`` .. ``pressure_4`` (Pa).
+Acceleration and pressure in another common unit (:data:`UNIT_TO_SI`) are
+converted to SI when a :class:`Channel` is made (so on reading).
 """
 from __future__ import annotations
 
@@ -33,6 +35,16 @@ FORMAT_VERSION = 1
 SOURCES = ("simulation", "measurement")
 QUANTITIES = ("acceleration", "tacho", "pressure", "force", "displacement", "angle",
               "velocity", "cam", "voltage", "other")
+
+
+#: per quantity the diagnosis reads, accepted units -> (SI unit, factor to SI)
+UNIT_TO_SI = {
+    "acceleration": {"m/s^2": ("m/s^2", 1.0), "m/s2": ("m/s^2", 1.0), "m s^-2": ("m/s^2", 1.0),
+                     "m s-2": ("m/s^2", 1.0), "m/s\u00b2": ("m/s^2", 1.0),
+                     "g": ("m/s^2", 9.80665), "mm/s^2": ("m/s^2", 1e-3)},
+    "pressure": {"Pa": ("Pa", 1.0), "kPa": ("Pa", 1e3), "MPa": ("Pa", 1e6), "bar": ("Pa", 1e5),
+                 "mbar": ("Pa", 1e2), "psi": ("Pa", 6894.757293168)},
+}
 
 
 class RecordingError(PistonslapError):
@@ -67,6 +79,12 @@ class Channel:
 
     def __post_init__(self):
         self.data = np.asarray(self.data, dtype=float)
+        # held in SI: a file from another chain may say g or bar; convert once, here
+        to_si = UNIT_TO_SI.get(self.quantity, {}).get(self.unit)
+        if to_si is not None and to_si[1] != 1.0:
+            self.data = self.data * to_si[1]
+        if to_si is not None:
+            self.unit = to_si[0]
 
     @property
     def duration_s(self) -> float:
@@ -86,6 +104,9 @@ def _check_channel(name: str, ch: Channel, where: str) -> None:
         raise RecordingError(f"{where}: channel '{name}' fs = {ch.fs!r}; allowed: a finite number > 0 (Hz)")
     if not isinstance(ch.unit, str) or not ch.unit:
         raise RecordingError(f"{where}: channel '{name}' unit = {ch.unit!r}; allowed: a non-empty SI unit string")
+    if ch.quantity in UNIT_TO_SI and ch.unit not in UNIT_TO_SI[ch.quantity]:
+        raise RecordingError(f"{where}: channel '{name}' ({ch.quantity}) unit = {ch.unit!r}; allowed: "
+                             + ", ".join(UNIT_TO_SI[ch.quantity]) + " (converted to SI on reading)")
     if ch.quantity not in QUANTITIES:
         raise RecordingError(f"{where}: channel '{name}' quantity = {ch.quantity!r}; allowed: one of "
                              + ", ".join(QUANTITIES))

@@ -47,10 +47,27 @@ def test_missing_channel_names_what_is_there(tmp_path):
     (Channel(np.zeros(10), 0.0, "m/s^2", "acceleration"), "fs"),
     (Channel(np.zeros(1), 25600.0, "m/s^2", "acceleration"), ">= 2"),
     (Channel(np.zeros(10), 25600.0, "m/s^2", "smell"), "quantity"),
+    (Channel(np.zeros(10), 25600.0, "V", "acceleration"), r"unit = 'V'; allowed: m/s\^2"),
 ])
 def test_bad_channels_are_refused(chan, match):
     with pytest.raises(RecordingError, match=match):
         _rec(channels={"accel": chan})
+
+
+def test_accel_in_g_and_pressure_in_bar_are_held_in_si(tmp_path):
+    p = _rec().write(tmp_path / "si.h5")
+    with h5py.File(p, "a") as f:      # a file from another measuring chain
+        f["channels/accel"][...] = f["channels/accel"][...] / 9.80665
+        f["channels/accel"].attrs["unit"] = "g"
+        f["channels/pressure_1"][...] = f["channels/pressure_1"][...] / 1e5
+        f["channels/pressure_1"].attrs["unit"] = "bar"
+    q, r = Recording.read(p), _rec()
+    assert q["accel"].unit == "m/s^2" and q["pressure_1"].unit == "Pa"
+    np.testing.assert_allclose(q["accel"].data, r["accel"].data, rtol=1e-12)
+    np.testing.assert_allclose(q["pressure_1"].data, 1e5, rtol=1e-12)
+    # already SI: nothing changes on a second pass
+    c = Channel(q["accel"].data, 25600.0, q["accel"].unit, "acceleration")
+    np.testing.assert_array_equal(c.data, q["accel"].data)
 
 
 def test_bad_files_are_refused(tmp_path):
