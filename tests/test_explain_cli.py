@@ -30,3 +30,17 @@ def test_unknown_candidate_is_rejected(tmp_path, capsys):
                "--library", "pin_offset,warp_drive"])
     assert rc == 2
     assert "warp_drive" in capsys.readouterr().err
+
+
+def test_stated_speed_far_from_the_tacho_is_refused(tmp_path, capsys):
+    # the model would be simulated at the file's 3000 rpm while the tacho says 2000
+    from pistonslap.signal.synthetic import synthetic_recording
+    rec = synthetic_recording(2000.0, 1.0, pressure=True)
+    rec.speed_rpm = 3000.0
+    p = rec.write(tmp_path / "wrong_speed.h5")
+    out = tmp_path / "out"
+    rc = main(["explain", "--engine", "toyota_3sfe", str(p), "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "speed_rpm = 3000" in err[0] and "tacho reads 2000" in err[0]
+    assert not (out / "report.json").exists()

@@ -139,9 +139,11 @@ class Aligned:
 
 
 def _firing(rec, accel, spec: FeatureSpec):
-    from ..signal.tacho import firing_pulses, tacho_pulses
+    from ..signal.tacho import check_stated_speed, firing_pulses, tacho_pulses
     tacho = rec["tacho"]
     pulses = tacho_pulses(tacho.data, tacho.fs)
+    if pulses.size >= 2:
+        check_stated_speed(pulses, rec.speed_rpm)
     pressure = None
     if "pressure_1" in rec and rec["pressure_1"].fs == tacho.fs:
         pressure = rec["pressure_1"].data

@@ -16,7 +16,8 @@ import numpy as np
 from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
-__all__ = ["tacho_pulses", "check_pulses", "speed_from_pulses", "FiringPulses", "firing_pulses"]
+__all__ = ["tacho_pulses", "check_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
+           "firing_pulses"]
 
 
 def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: float = 0.1) -> np.ndarray:
@@ -130,6 +131,22 @@ def speed_from_pulses(times_s, pulses_per_rev: int = 1):
     rpm = 60.0 / (dt * pulses_per_rev)
     mean = 60.0 * (t.size - 1) / pulses_per_rev / (t[-1] - t[0])
     return 0.5 * (t[1:] + t[:-1]), rpm, float(mean)
+
+
+def check_stated_speed(times_s, speed_rpm: float, *, rel_tol: float = 0.05, pulses_per_rev: int = 1) -> float:
+    """The tacho's mean speed (rev/min); raises :class:`SignalError` when it is more than
+    ``rel_tol`` away from the recording's stated ``speed_rpm``.
+
+    Models are simulated (and networks chosen) at the stated speed, so a file whose
+    metadata names another operating point than the engine ran at would be compared
+    with the wrong one; a few per cent of speed drift is normal.
+    """
+    _, _, mean = speed_from_pulses(times_s, pulses_per_rev)
+    if not abs(mean / float(speed_rpm) - 1.0) <= rel_tol:
+        raise SignalError(f"speed_rpm = {float(speed_rpm):g} but the tacho reads {mean:.1f} rpm "
+                          f"(mean over {np.asarray(times_s).size - 1} revolutions); allowed: within "
+                          f"{rel_tol:.0%} of the tacho (fix the file's speed_rpm or its tacho channel)")
+    return mean
 
 
 @dataclass(frozen=True)
