@@ -44,3 +44,13 @@ def test_stated_speed_far_from_the_tacho_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "speed_rpm = 3000" in err[0] and "tacho reads 2000" in err[0]
     assert not (out / "report.json").exists()
+
+
+def test_one_recorded_cycle_is_refused(tmp_path, capsys):
+    # one cycle has no cycle-to-cycle scatter, which is the yardstick
+    from pistonslap.signal.synthetic import synthetic_recording
+    p = synthetic_recording(2000.0, 0.12, pressure=True).write(tmp_path / "short.h5")
+    rc = main(["explain", "--engine", "toyota_3sfe", str(p), "--out", str(tmp_path / "out")])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 complete engine cycle" in err[0] and ">= 2" in err[0]

@@ -15,12 +15,16 @@ from typing import Callable
 
 import numpy as np
 
+from ..config import PistonslapError
 from .features import Aligned, FeatureSpec, align
 from .library import Candidate
 from .locate import CompareSettings, Comparison, compare_all
 from .simulator import SimJob, Simulator, job_key
 
-__all__ = ["Problem", "model_key"]
+__all__ = ["Problem", "model_key", "MIN_RECORDED_CYCLES"]
+
+#: complete 720-deg cycles a recording must hold (its scatter is the yardstick)
+MIN_RECORDED_CYCLES = 2
 
 
 def model_key(model: dict) -> str:
@@ -73,6 +77,14 @@ class Problem:
         self.progress = progress or (lambda m: None)
         self.rec_features: list[Aligned] = [align(r, self.spec) for r in self.recordings]
         self.op_labels = [f"{r.speed_rpm:g} rpm {r.load_Nm:g} N m" for r in self.recordings]
+        for k, f in enumerate(self.rec_features):
+            # the recording's cycle-to-cycle scatter is the noise floor: one cycle has none
+            # (a 1.5-cycle null recording was read as two "unexplained" rings)
+            if f.energy.shape[1] < MIN_RECORDED_CYCLES:
+                raise PistonslapError(
+                    f"recording {k + 1} ({self.op_labels[k]}): {f.energy.shape[1]} complete engine "
+                    f"cycle(s) away from the file's ends; allowed: >= {MIN_RECORDED_CYCLES} "
+                    f"(record at least {MIN_RECORDED_CYCLES} x 720 deg plus ~10 ms at each end)")
         self._feat: dict = {}
         self.n_evaluations = 0
         #: per operating point, the empirical-null scale of the cell z's (1 = as computed);
