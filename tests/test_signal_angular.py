@@ -27,6 +27,20 @@ def test_tacho_pulses_have_subsample_timing():
     assert np.allclose(rpm, 1777.0, rtol=1e-3)
 
 
+def test_active_low_tacho_is_timed_at_its_pulse_starts():
+    # normally high with a 30-deg low pulse: the same leading edges as the high-going train
+    t, th = _runup(T=1.0, rpm0=1777.0, slope=0.0, start=-37.0)
+    hi = 5 * _edge_pulse(th, 360.0, 30.0, 3.0)
+    p_hi, p_lo = tacho_pulses(hi, FS), tacho_pulses(5.0 - hi, FS)
+    assert p_lo.size == p_hi.size
+    assert np.max(np.abs(p_lo - p_hi)) < 0.05 / FS
+    # a half-disc (50 % duty) keeps its rising edges
+    half = 5 * _edge_pulse(th, 360.0, 180.0, 3.0)
+    rise = (360.0 * np.arange(p_hi.size) + 37.0) / (6 * 1777.0)
+    p = tacho_pulses(half, FS)
+    assert np.max(np.abs(p[:rise.size] - rise[:p.size])) < 0.05 / FS
+
+
 def test_runup_orders_are_recovered_to_one_percent():
     """Speed 1000 -> 3000 rpm in 4 s; orders 3, 7.5 and 24 per revolution."""
     t, th = _runup()

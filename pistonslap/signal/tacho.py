@@ -37,10 +37,14 @@ def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: fl
         pulse is armed only after the signal fell below
         ``threshold - hysteresis*range``, so noise on an edge gives one pulse.
 
+    A pulse is the short state: a train that sits high more than 75 % of the
+    time (an active-low sensor, normally high with a short low pulse) is timed
+    at its falling edges, the start of each pulse.
+
     Returns
     -------
     times_s : ndarray, shape (n_pulses,)
-        Time (s, from the first sample) where each rising edge crosses
+        Time (s, from the first sample) where each pulse's leading edge crosses
         ``threshold``, linearly interpolated between samples. Sub-sample
         timing needs an edge spread over a sample or more; a one-sample step
         is timed half a sample before its first high sample. A pulse already
@@ -72,6 +76,10 @@ def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: fl
     known = np.flatnonzero(state)
     if known.size == 0:
         raise SignalError("tacho: no tacho pulses found (signal never leaves the trigger band)")
+    if np.mean(state[known] == 1) > 0.75 and threshold is None:
+        # active low: time the pulses' starts (a normal high-going train is never this high;
+        # a half-disc's 50 % duty keeps its rising edges)
+        return tacho_pulses(-x, fs, None, hysteresis=hysteresis)
     held = state[known]
     rises = known[1:][(held[1:] == 1) & (held[:-1] == -1)]  # armed low, now high
     if rises.size == 0:
