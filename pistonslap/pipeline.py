@@ -371,7 +371,10 @@ def simulate_cases(cases, store_dir: Path, label: str, *, workers=None, schedule
 # --------------------------------------------------------------- features ---
 
 def signal_settings(cfg: RunConfig) -> dict:
-    return {"band_hz": [float(cfg.band_hz[0]), float(cfg.band_hz[1])], "n_harmonics": int(cfg.n_harmonics)}
+    from .cases.study import load_study
+    # fs_hz: recordings diagnosed later are resampled to the rate the training features had
+    return {"band_hz": [float(cfg.band_hz[0]), float(cfg.band_hz[1])], "n_harmonics": int(cfg.n_harmonics),
+            "fs_hz": float(load_study(cfg.study).simulation.fs)}
 
 
 def case_features(path: Path, case_id: str, settings: dict, cache: Path) -> dict:

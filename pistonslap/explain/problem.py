@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from ..config import PistonslapError
+from ..signal.resample import resample_recording
 from .features import Aligned, FeatureSpec, align
 from .library import Candidate
 from .locate import CompareSettings, Comparison, compare_all
@@ -68,10 +69,15 @@ class Problem:
                  spec: FeatureSpec | None = None, settings: CompareSettings | None = None,
                  base_cycles: int = 2, progress: Callable[[str], None] | None = None):
         self.engine = engine
-        self.recordings = list(recordings)
+        recordings = list(recordings)
         self.library = {c.name: c for c in library}
         self.simulator = simulator
-        self.spec = _common_spec(spec or FeatureSpec(), self.recordings, simulator.settings.fs)
+        self.spec = _common_spec(spec or FeatureSpec(), recordings, simulator.settings.fs)
+        # the filter bank at the simulation's rate for both (a digital band at another fs has
+        # other skirts; see pistonslap.signal.resample)
+        fs = float(simulator.settings.fs)
+        self.recordings = [r if all(c.fs == fs for c in r.channels.values()) else resample_recording(r, fs)
+                           for r in recordings]
         self.settings = settings or CompareSettings()
         self.base_cycles = int(base_cycles)
         self.progress = progress or (lambda m: None)

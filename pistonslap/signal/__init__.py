@@ -17,7 +17,8 @@ Feature selection and variation (seed sections 3.4 and 5)
     :func:`select_phase_features` (circular clustering),
     :func:`feature_variation_std`, :func:`vary`
 Recording bridge
-    :func:`envelope_features` -> :class:`EnvelopeFeatures`
+    :func:`envelope_features` -> :class:`EnvelopeFeatures`;
+    :func:`pistonslap.signal.resample.resample_recording` (features at a model's rate)
 Synthetic recordings with known answers (tests, demos)
     :func:`pistonslap.signal.synthetic.synthetic_recording`
 Plots (matplotlib, in :mod:`pistonslap.signal.plots`)

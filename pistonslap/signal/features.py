@@ -124,7 +124,8 @@ def _same_fs(rec, names):
 
 def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 1440,
                       n_harmonics: int = 40, firing: str = "auto", channel: str = "accel",
-                      order: int = 4, tacho_offset_deg: float = 0.0) -> EnvelopeFeatures:
+                      order: int = 4, tacho_offset_deg: float = 0.0,
+                      fs_hz: float | None = None) -> EnvelopeFeatures:
     """Squared-envelope features of a recording (seed section 3).
 
     Parameters
@@ -154,6 +155,12 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         Crank angle (deg) at which the tacho pulse occurs relative to
         cylinder-1 TDC (0 for the seed's set-up). Must be within
         (-360, 360); the firing choice still looks at the pulses themselves.
+    fs_hz : float, optional
+        Make the features at this sampling rate (Hz): a recording at another
+        rate is resampled to it first (:func:`pistonslap.signal.resample.resample_recording`),
+        so its band-pass is the same digital filter as that of the features it
+        is compared with (a trained model stores the rate it was trained at).
+        Default: the recording's own rate.
 
     Returns
     -------
@@ -171,6 +178,10 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         raise ConfigError("n_harmonics", n_harmonics, f"< samples_per_cycle/2 = {spc // 2}")
     acc = rec[channel]
     rec["tacho"]  # clear error naming the channels present if it is missing
+    if fs_hz is not None and any(c.fs != fs_hz for c in rec.channels.values()):
+        from .resample import resample_recording
+        rec = resample_recording(rec, fs_hz)
+        acc = rec[channel]
     method = firing
     if firing == "auto":
         method = "pressure" if "pressure_1" in rec else ("cam" if "cam" in rec else "vibration")
