@@ -45,6 +45,11 @@ class _AnalyticProblem:
         self.calls += len(models)
         return [[self._comp(m) for _ in ops] for m in models]
 
+    def compare_next(self, models, ops, label=""):
+        # a deterministic residual: the next simulated cycles say what the first did
+        self.next_calls = getattr(self, "next_calls", 0) + len(models)
+        return self.compare(models, ops, label)
+
     @staticmethod
     def cycles_for(model):
         return 1
@@ -532,3 +537,37 @@ def test_refined_filter_starts_stay_distinct_and_move_to_their_valleys():
     plain = next(r for r in Selector(_TwoPeakProblem(), [0], off)._screen(cur, set())
                  if r["candidate"] == "peak")
     assert row["score"] > plain["score"]
+
+
+class _ChanceProblem(_AnalyticProblem):
+    """The knob matches the recording in the simulated cycles the fit sees, not in the next."""
+
+    def compare_next(self, models, ops, label=""):
+        self.next_calls = getattr(self, "next_calls", 0) + len(models)
+        zero = {**{}, "knob": {"k": 0.0}}
+        return [[self._comp(zero) for _ in ops] for _ in models]
+
+
+def test_a_term_must_hold_on_the_next_simulated_cycles_at_one_fit_point():
+    st = dict(max_terms=1, shortlist=1, min_explained=0.0)
+    sel = Selector(_ChanceProblem(x_true=5.0, amp=0.5), [0], SelectorSettings(**st))
+    assert sel.select().model == {}
+    rej = [h for h in sel.history if h["step"] == "reject"]
+    assert rej and rej[0]["lr_drop"] > rej[0]["lr_threshold"]          # passed the first test
+    assert rej[0]["replication_drop"] == pytest.approx(0.0, abs=1e-9)
+    assert rej[0]["replication_threshold"] == pytest.approx(chi2_dist.isf(0.01, 1))
+    # the same data, replication off, or two fit points (evidence from both): added
+    assert "knob" in Selector(_ChanceProblem(5.0, 0.5), [0], SelectorSettings(**st, replicate="never")).select().model
+    prob = _ChanceProblem(5.0, 0.5)
+    assert "knob" in Selector(prob, [0, 1], SelectorSettings(**st)).select().model
+    assert getattr(prob, "next_calls", 0) == 0
+    # a deterministic effect replicates and is added with the evidence
+    good = Selector(_AnalyticProblem(5.0, 0.5), [0], SelectorSettings(**st))
+    assert "knob" in good.select().model
+    assert good.evidence["knob"]["replication_lr_drop"] == pytest.approx(good.evidence["knob"]["lr_chi2_drop"])
+
+
+def test_replicate_setting_is_checked():
+    from pistonslap.config import ConfigError
+    with pytest.raises(ConfigError, match="replicate"):
+        SelectorSettings(replicate="sometimes")

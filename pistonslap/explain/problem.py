@@ -101,6 +101,8 @@ class Problem:
         #: per operating point, a multi-cycle run of the model as given (:meth:`set_reference`)
         self.ref_features: list = [None] * len(self.recordings)
         self.model_var: list = [None] * len(self.recordings)
+        self.reference_cycles = 0
+        self._feat_next: dict = {}
 
     def set_reference(self, ops: list[int], cycles: int = 3, label: str = "reference") -> None:
         """Simulate the model as given over ``cycles`` cycles at ``ops``: its own
@@ -110,6 +112,7 @@ class Problem:
         jobs = [SimJob(self.engine, self.recordings[o].speed_rpm, self.recordings[o].load_Nm,
                        max(int(cycles), 2), self.simulator.settings.seed) for o in ops]
         recs = self.simulator.run(jobs, label=label)
+        self.reference_cycles = max(int(cycles), 2)
         if jobs and self.cycles_for({}) < jobs[0].cycles:
             # the model as given over fewer cycles is the start of these runs: no simulation
             for j in jobs:
@@ -222,6 +225,58 @@ class Problem:
                 if self.z_scale[o] != 1.0:
                     c.z = c.z / self.z_scale[o]
                     c.sigma = c.sigma * self.z_scale[o]
+        return out
+
+    def compare_next(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Comparison]]:
+        """Like :meth:`compare`, on the *next* block of simulated cycles: each model run for
+        twice its cycles and judged on the second half only (a replication: the slap model is
+        chaotic, so one block of cycles can match a recording's local feature by chance).
+        The model as given takes them from its reference run when that is long enough."""
+        from dataclasses import replace
+        seed = self.simulator.settings.seed
+        jobs, todo = {}, []
+        for i, m in enumerate(models):
+            eng, n = self.engine_for(m), self.cycles_for(m)
+            fkey = model_key({k: v for k, v in m.items() if self.library[k].kind == "filter"})
+            for o in ops:
+                r = self.recordings[o]
+                job = SimJob(eng, r.speed_rpm, r.load_Nm, 2 * n, seed)
+                k = (job_key(job, self.simulator.settings), fkey)
+                if k not in self._feat_next:
+                    if self.reference_cycles > 2 * n:
+                        self.simulator.derive_prefix(SimJob(eng, r.speed_rpm, r.load_Nm,
+                                                            self.reference_cycles, seed), job)
+                    jobs.setdefault(k[0], job)
+                    todo.append((k, m, n))
+        if todo:
+            ulist = list(jobs)
+            by_key = dict(zip(ulist, self.simulator.run([jobs[k] for k in ulist], label=label)))
+            for k, m, n in todo:
+                rec = by_key[k[0]]
+                for c, v in self._filters(m):
+                    rec = c.transform(rec, v)
+                f = align(rec, self.spec)
+                sl = slice(n, 2 * n)
+                self._feat_next[k] = replace(
+                    f, energy=f.energy[:, sl, :], envelope_cycles=f.envelope_cycles[sl],
+                    pressure_peak_Pa=None if f.pressure_peak_Pa is None else f.pressure_peak_Pa[sl],
+                    pressure_peak_deg=None if f.pressure_peak_deg is None else f.pressure_peak_deg[sl])
+        recs = [self.rec_features[o] for o in ops]
+        mv = [self.model_var[o] for o in ops]
+        refs = [self.ref_features[o] for o in ops]
+        out = []
+        for m in models:
+            eng, n = self.engine_for(m), self.cycles_for(m)
+            fkey = model_key({k: v for k, v in m.items() if self.library[k].kind == "filter"})
+            feats = [self._feat_next[(job_key(SimJob(eng, self.recordings[o].speed_rpm,
+                                                     self.recordings[o].load_Nm, 2 * n, seed),
+                                              self.simulator.settings), fkey)] for o in ops]
+            comps = compare_all(recs, feats, self.settings, model_vars=mv, sim_refs=refs)
+            for c, o in zip(comps, ops):
+                if self.z_scale[o] != 1.0:
+                    c.z = c.z / self.z_scale[o]
+                    c.sigma = c.sigma * self.z_scale[o]
+            out.append(comps)
         return out
 
     @staticmethod

@@ -32,7 +32,9 @@ The loop (after the toy checks in the project notes):
    test at family-wise level ``alpha`` with a Bonferroni correction over the
    candidates screened, its CI95 excludes "absent", it removes at least
    ``min_explained`` of the located excess the model so far leaves, and the
-   effective BIC drops;
+   effective BIC drops, and - when the fit rests on one operating point
+   (``replicate``) - it passes the test again, unadjusted, on the next block of
+   simulated cycles (:meth:`Selector.replication_drop`);
    then backward pruning: each term's rest is refitted without it and the term
    goes when, against that refit (with the term at "absent", simulated alike),
    it fails the same likelihood-ratio test (:meth:`Selector.lr_drop`).
@@ -116,11 +118,22 @@ class SelectorSettings:
     #: way; Kass and Raftery 1995). A mount resonance at 8335 Hz was named a block mode, its
     #: extra coupling parameter at its bound, by 0.2 (benchmark seed 11, trial 12)
     bic_tie: float = 2.0
+    #: a term that passes must also lower chi2 on the next block of simulated cycles at the
+    #: fit points (:meth:`Problem.compare_next`; one LR test at level ``alpha``, no
+    #: Bonferroni: one hypothesis, chosen before). The slap model is chaotic: a parameter
+    #: value can match a recording's local feature in one block of cycles by chance. At one
+    #: fit point that block is all the evidence (benchmark seed 5 trial 6: contact stiffness
+    #: matched an out-of-library ring, LR drop 33 against 10.8; on the next cycle -14.5; the
+    #: held-out point got worse, 0.64 -> 0.99), so "one_fit_point" (default) replicates
+    #: there only, at one simulation per added term; "always"; "never"
+    replicate: str = "one_fit_point"
 
     def __post_init__(self):
         from ..config import ConfigError
         if self.rescreen not in ("superpose", "simulate"):
             raise ConfigError("rescreen", self.rescreen, "'superpose' or 'simulate'")
+        if self.replicate not in ("one_fit_point", "always", "never"):
+            raise ConfigError("replicate", self.replicate, "'one_fit_point', 'always' or 'never'")
         if not (isinstance(self.bic_tie, (int, float)) and self.bic_tie >= 0):
             raise ConfigError("bic_tie", self.bic_tie, "a number >= 0")
 
@@ -262,6 +275,16 @@ class Selector:
         ph = self.phi_of(name)
         r0, r1 = self.res(without.comparisons, name), self.res(with_.comparisons, name)
         return float(r0 @ r0 - r1 @ r1) / ph
+
+    def replication_drop(self, without: FitResult, with_: FitResult, name: str) -> float | None:
+        """:meth:`lr_drop` of the same two models on the next block of simulated cycles at
+        the fit points; None when ``settings.replicate`` does not ask for it here."""
+        mode = self.st.replicate
+        if mode == "never" or (mode == "one_fit_point" and len(self.ops) > 1):
+            return None
+        c0, c1 = self.p.compare_next([without.model, with_.model], self.ops, label=f"replicate {name}")
+        r0, r1 = self.res(c0, name), self.res(c1, name)
+        return float(r0 @ r0 - r1 @ r1) / self.phi_of(name)
 
     def lr_threshold(self, k: int, n_tests: int) -> float:
         """Chi-square drop (effective units) a ``k``-parameter addition needs (Bonferroni)."""
@@ -1014,23 +1037,35 @@ class Selector:
                     explained = self.explained_share(ref, f, remaining)
                     verdicts = (explained >= st.min_explained and excludes, excludes, explained)
                 ok, excludes, explained = verdicts
+                rep = rep_thr = None
+                if ok:
+                    rep = self.replication_drop(ref, f, name)
+                    rep_thr = self.lr_threshold(self.p.library[name].n_params, 1)
+                    ok = rep is None or rep >= rep_thr
                 self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
                                      "chi2": f.chi2, "bic": f.bic, "explained": explained,
-                                     "lr_drop": drop, "lr_threshold": thr, "candidate": name})
+                                     "lr_drop": drop, "lr_threshold": thr, "candidate": name,
+                                     **({} if rep is None else {"replication_drop": rep,
+                                                                "replication_threshold": rep_thr})})
                 if ok:
                     break
                 self.progress(f"  addition {name} does not pass (LR drop {drop:.1f} vs "
                               f"{thr:.1f}, dBIC {d_bic:.1f}, explains {explained:.0%} "
-                              f"of the located excess, CI95 excludes 'absent': {excludes})")
+                              f"of the located excess, CI95 excludes 'absent': {excludes}"
+                              + (f", on the next simulated cycles {rep:.1f} vs {rep_thr:.1f}"
+                                 if rep is not None else "") + ")")
             if not ok:
                 break
             if name != scored[pick][2]:
                 tied = []        # added as the first that passes, not by the tie
             self.progress(f"  added {name}: LR drop {drop:.1f} (threshold {thr:.1f}), "
-                          f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
+                          + (f"{rep:.1f} on the next simulated cycles ({rep_thr:.1f}), " if rep is not None else "")
+                          + f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
             f.evidence_step = {"delta_bic": d_bic, "explained": explained,
                                "tied_with": {n: float(d) for n, d in tied},
                                "lr_chi2_drop": drop, "lr_threshold": thr,
+                               **({} if rep is None else {"replication_lr_drop": rep,
+                                                          "replication_threshold": rep_thr}),
                                "tests": n_tests, "chi2_inflation_phi": self.phi,
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
             # a one-parameter refit holds the earlier terms fixed: keep their intervals
