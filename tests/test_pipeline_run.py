@@ -127,6 +127,8 @@ def test_results_and_report(job):
     assert model["reference_gains"]["points"] == [[2000.0, 80.0]]
     assert len(model["reference_gains"]["gains"][0]) == 40
     assert model["phase_reference"] == "normal" and model["severity_floor"] == pytest.approx(1 / 6)
+    # recordings diagnosed later are brought to the training features' rate
+    assert model["signal_settings"]["fs_hz"] == 25600.0
     assert all(c["stage_severity"] >= 1 / 6 - 1e-12 for c in rj["cases"])
     # a clear synthetic signal: the three stages should get these right
     assert det["false_negative"] == 0 and det["false_positive"] == 0
@@ -162,6 +164,21 @@ def test_resume_does_no_new_work(job):
 def test_diagnosis_never_reads_truth(job, tmp_path, capsys):
     work, res, _ = job
     check_diagnosis_never_reads_truth(work, res, tmp_path, capsys, n_files=7)
+
+
+def test_a_recording_at_another_rate_is_diagnosed_as_at_the_model_rate(job, tmp_path, capsys):
+    from pistonslap.recording import Recording
+    from pistonslap.signal.resample import resample_recording
+    work, _, _ = job
+    files = sorted((work / "rig_cases" / "cases").glob("*.h5"))[:4]
+    slow = [str(resample_recording(Recording.read(f), 12800.0).write(tmp_path / f.name)) for f in files]
+    assert main(["diagnose", "--model", str(work / "model"), *map(str, files)]) == 0
+    a = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert main(["diagnose", "--model", str(work / "model"), *slow]) == 0
+    b = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    for x, y in zip(a, b):
+        assert x["slap"] == y["slap"] and x["cylinder"] == y["cylinder"]
+        assert y["p_slap"] == pytest.approx(x["p_slap"], abs=0.02)
 
 
 def test_fresh_refuses_a_foreign_folder(tmp_path):
