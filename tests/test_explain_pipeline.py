@@ -138,6 +138,11 @@ def test_sensor_resonance_is_found_and_fitted(env):
     assert t["candidate"] == "sensor_resonance" and t["passes"]
     assert t["lr_drop"] > t["lr_threshold"] > 0 and t["explained"] > 0.6
     assert "test" not in refs["as given"]
+    # one fit point: the term held on the next simulated cycles too, and the page says so
+    ev = rep["found"][0]["evidence"]
+    assert ev["replication_lr_drop"] >= ev["replication_threshold"] > 0
+    page = (env["dir"] / "sensor" / "report.html").read_text()
+    assert "<h2>Decisions</h2>" in page and "<td>add</td><td>sensor_resonance</td>" in page
 
 
 def test_reference_models_are_checked_against_the_library():

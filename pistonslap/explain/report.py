@@ -224,6 +224,7 @@ def _html(report: dict, figs) -> str:
     for cap, name in figs:
         parts.append(f"<h3>{e(cap)}</h3><img src='figures/{e(name)}' style='max-width:100%'>")
     sel = report.get("selection", {})
+    parts.extend(_decisions_html(sel.get("history") or []))
     stats = {k: sel.get(k) for k in ("calibration", "chi2_inflation_phi", "bic_before", "bic_after")}
     parts.append("<h2>Statistics</h2><p>Yardstick per cell: recording's cycle-mean SE + the "
                  "model's own cycle-to-cycle spread + model floor; Bonferroni/Stouffer for the "
@@ -233,6 +234,31 @@ def _html(report: dict, figs) -> str:
     parts.append("<h2>Timing (s)</h2><pre>" + e(json.dumps(report["timing_s"], indent=1)) + "</pre>")
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def _decisions_html(history: list) -> list:
+    """The naming step's decisions, one row each: what was tried, added, rejected or pruned
+    and the numbers it was judged by (effective chi2 units)."""
+    rows = [h for h in history if h.get("step") in ("add", "reject", "prune-try", "prune")]
+    if not rows:
+        return []
+    e = html.escape
+
+    def num(v):
+        return "" if v is None else f"{v:.1f}" if isinstance(v, (int, float)) else e(str(v))
+    out = ["<h2>Decisions</h2><p>Each candidate that reached the test: its likelihood-ratio drop "
+           "against the threshold, the share of the located excess it explains, and (one fit "
+           "point) the drop again on the next simulated cycles.</p><table><tr><th>step</th>"
+           "<th>candidate</th><th>LR drop</th><th>threshold</th><th>explains</th>"
+           "<th>next cycles</th><th>threshold</th></tr>"]
+    for h in rows:
+        ex = h.get("explained")
+        out.append(f"<tr><td>{e(h['step'])}</td><td>{e(str(h.get('candidate', '')))}</td>"
+                   f"<td>{num(h.get('lr_drop'))}</td><td>{num(h.get('lr_threshold'))}</td>"
+                   f"<td>{'' if ex is None else f'{ex:.0%}'}</td>"
+                   f"<td>{num(h.get('replication_drop'))}</td><td>{num(h.get('replication_threshold'))}</td></tr>")
+    out.append("</table>")
+    return out
 
 
 def write_report(report: dict, out_dir, extras) -> Path:
