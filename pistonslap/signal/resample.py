@@ -4,7 +4,7 @@ The band-pass filters of the signal chain are digital Butterworth designs:
 the same edges at another ``fs`` give another skirt. A 12.8 kHz copy of a rig
 recording read its 3rd envelope harmonic 2.2x higher than the 25.6 kHz
 original through the 400-3200 Hz band (energy at 3.2-6 kHz passes the two
-skirts differently), which moved a diagnosis from cylinder 4 to cylinder 1.
+skirts differently), and the same recording was located in another cylinder.
 Down to 12.8 kHz and back up to 25.6 kHz, the same recording read within
 1 %. So features meant to be compared with a model's are made at the rate the
 model was made at, from recordings resampled to it.
