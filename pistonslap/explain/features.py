@@ -121,6 +121,15 @@ class Aligned:
     def n_cycles(self) -> int:
         return self.energy.shape[1]
 
+    def cycles(self, sl: slice) -> "Aligned":
+        """The same features over the cycles ``sl`` only."""
+        from dataclasses import replace
+
+        def cut(a):
+            return None if a is None else a[sl]
+        return replace(self, energy=self.energy[:, sl, :], envelope_cycles=self.envelope_cycles[sl],
+                       pressure_peak_Pa=cut(self.pressure_peak_Pa), pressure_peak_deg=cut(self.pressure_peak_deg))
+
     @property
     def mean_energy(self) -> np.ndarray:
         """(n_bands, n_windows) cycle-averaged window energy."""

@@ -219,35 +219,41 @@ class Problem:
         recs = [self.rec_features[o] for o in ops]
         mv = [self.model_var[o] for o in ops]
         refs = [self.ref_features[o] for o in ops]
-        out = [compare_all(recs, f, self.settings, model_vars=mv, sim_refs=refs) for f in feats]
-        for comps in out:
-            for c, o in zip(comps, ops):
-                if self.z_scale[o] != 1.0:
-                    c.z = c.z / self.z_scale[o]
-                    c.sigma = c.sigma * self.z_scale[o]
-        return out
+        return [self._scaled(compare_all(recs, f, self.settings, model_vars=mv, sim_refs=refs), ops)
+                for f in feats]
+
+    def _scaled(self, comps: list[Comparison], ops: list[int]) -> list[Comparison]:
+        """Apply the fixed empirical-null scale of each operating point (:meth:`calibrate`)."""
+        for c, o in zip(comps, ops):
+            if self.z_scale[o] != 1.0:
+                c.z = c.z / self.z_scale[o]
+                c.sigma = c.sigma * self.z_scale[o]
+        return comps
+
+    def _next_job(self, model: dict, o: int):
+        """(feature key, job, cycles n) of ``model``'s run at ``o`` for twice its cycles."""
+        eng, n = self.engine_for(model), self.cycles_for(model)
+        r = self.recordings[o]
+        job = SimJob(eng, r.speed_rpm, r.load_Nm, 2 * n, self.simulator.settings.seed)
+        fkey = model_key({k: v for k, v in model.items() if self.library[k].kind == "filter"})
+        return (job_key(job, self.simulator.settings), fkey), job, n
 
     def compare_next(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Comparison]]:
         """Like :meth:`compare`, on the *next* block of simulated cycles: each model run for
         twice its cycles and judged on the second half only (a replication: the slap model is
         chaotic, so one block of cycles can match a recording's local feature by chance).
         The model as given takes them from its reference run when that is long enough."""
-        from dataclasses import replace
-        seed = self.simulator.settings.seed
         jobs, todo = {}, []
-        for i, m in enumerate(models):
-            eng, n = self.engine_for(m), self.cycles_for(m)
-            fkey = model_key({k: v for k, v in m.items() if self.library[k].kind == "filter"})
+        for m in models:
             for o in ops:
-                r = self.recordings[o]
-                job = SimJob(eng, r.speed_rpm, r.load_Nm, 2 * n, seed)
-                k = (job_key(job, self.simulator.settings), fkey)
-                if k not in self._feat_next:
-                    if self.reference_cycles > 2 * n:
-                        self.simulator.derive_prefix(SimJob(eng, r.speed_rpm, r.load_Nm,
-                                                            self.reference_cycles, seed), job)
-                    jobs.setdefault(k[0], job)
-                    todo.append((k, m, n))
+                k, job, n = self._next_job(m, o)
+                if k in self._feat_next:
+                    continue
+                if self.reference_cycles > job.cycles:
+                    self.simulator.derive_prefix(
+                        SimJob(job.engine, job.speed_rpm, job.load_Nm, self.reference_cycles, job.seed), job)
+                jobs.setdefault(k[0], job)
+                todo.append((k, m, n))
         if todo:
             ulist = list(jobs)
             by_key = dict(zip(ulist, self.simulator.run([jobs[k] for k in ulist], label=label)))
@@ -255,29 +261,13 @@ class Problem:
                 rec = by_key[k[0]]
                 for c, v in self._filters(m):
                     rec = c.transform(rec, v)
-                f = align(rec, self.spec)
-                sl = slice(n, 2 * n)
-                self._feat_next[k] = replace(
-                    f, energy=f.energy[:, sl, :], envelope_cycles=f.envelope_cycles[sl],
-                    pressure_peak_Pa=None if f.pressure_peak_Pa is None else f.pressure_peak_Pa[sl],
-                    pressure_peak_deg=None if f.pressure_peak_deg is None else f.pressure_peak_deg[sl])
+                self._feat_next[k] = align(rec, self.spec).cycles(slice(n, 2 * n))
         recs = [self.rec_features[o] for o in ops]
         mv = [self.model_var[o] for o in ops]
         refs = [self.ref_features[o] for o in ops]
-        out = []
-        for m in models:
-            eng, n = self.engine_for(m), self.cycles_for(m)
-            fkey = model_key({k: v for k, v in m.items() if self.library[k].kind == "filter"})
-            feats = [self._feat_next[(job_key(SimJob(eng, self.recordings[o].speed_rpm,
-                                                     self.recordings[o].load_Nm, 2 * n, seed),
-                                              self.simulator.settings), fkey)] for o in ops]
-            comps = compare_all(recs, feats, self.settings, model_vars=mv, sim_refs=refs)
-            for c, o in zip(comps, ops):
-                if self.z_scale[o] != 1.0:
-                    c.z = c.z / self.z_scale[o]
-                    c.sigma = c.sigma * self.z_scale[o]
-            out.append(comps)
-        return out
+        return [self._scaled(compare_all(recs, [self._feat_next[self._next_job(m, o)[0]] for o in ops],
+                                         self.settings, model_vars=mv, sim_refs=refs), ops)
+                for m in models]
 
     @staticmethod
     def residual(comps: list[Comparison]) -> np.ndarray:
