@@ -187,6 +187,11 @@ def _to_recording(d: dict):
                      truth={"cycle_phase_deg": float(d.get("_phase_deg", 0.0))})
 
 
+def _expected_cost(job: SimJob, st: SimSettings) -> float:
+    """Simulated time of a job (s): what its run costs, up to a constant."""
+    return (int(job.cycles) + int(st.warmup_cycles) + 1) * 120.0 / float(job.speed_rpm)
+
+
 class Simulator:
     """Run batches of simulations with caching and ``workers`` processes.
 
@@ -314,8 +319,11 @@ class Simulator:
             if self.workers > 1 and len(items) > 1:
                 if self._pool is None:
                     self._pool = ProcessPoolExecutor(max_workers=self.workers)
-                futs = [self._pool.submit(self._runner, *a) for a in args]
-                results = [f.result() for f in futs]
+                # longest first (a run costs ~ its simulated time, cycles / speed): the pool's
+                # last job is then a short one, and the batch ends sooner; results keep job order
+                order = sorted(range(len(items)), key=lambda i: -_expected_cost(items[i][1], st))
+                futs = {i: self._pool.submit(self._runner, *args[i]) for i in order}
+                results = [futs[i].result() for i in range(len(items))]
             else:
                 results = [self._runner(*a) for a in args]
             for (k, _), d in zip(items, results):
