@@ -544,8 +544,7 @@ class _ChanceProblem(_AnalyticProblem):
 
     def compare_next(self, models, ops, label=""):
         self.next_calls = getattr(self, "next_calls", 0) + len(models)
-        zero = {**{}, "knob": {"k": 0.0}}
-        return [[self._comp(zero) for _ in ops] for _ in models]
+        return [[self._comp({"knob": {"k": 0.0}}) for _ in ops] for _ in models]
 
 
 def test_a_term_must_hold_on_the_next_simulated_cycles_at_one_fit_point():

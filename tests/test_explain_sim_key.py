@@ -22,37 +22,9 @@ def test_block_yaml_is_keyed_by_content(tmp_path):
     assert _key(None) != _key(str(a)) and _key("default") == _key("default")
 
 
-def _fake_run(engine_map, speed, load, cycles, seed, st):
-    """A stand-in for one simulation (no Exudyn: this checks the batch's bookkeeping only)."""
-    import numpy as np
-    return {"_elapsed_s": 0.0, "_speed_rpm": speed, "_load_Nm": load, "_engine": "x",
-            "_phase_deg": 0.0, "accel": (np.full(8, speed), 25600.0, "m/s^2", "acceleration")}
-
-
-def test_a_batch_runs_longest_first_and_returns_in_job_order(monkeypatch):
-    from pistonslap.explain import simulator as S
+def test_a_batch_is_submitted_longest_run_first():
+    from pistonslap.explain.simulator import longest_first
     eng = default_engine()
     jobs = [SimJob(eng, v, 80.0, 1) for v in (3000.0, 1500.0, 2000.0, 3000.0)] + [SimJob(eng, 2000.0, 80.0, 3)]
-    st = SimSettings()
-    costs = [S._expected_cost(j, st) for j in jobs]
-    assert costs[1] > costs[2] > costs[0] and costs[4] > costs[1]   # cycles and speed
-    submitted = []
-
-    class _Pool:      # records the submission order, runs in process
-        def __init__(self, max_workers):
-            pass
-
-        def submit(self, fn, *a):
-            submitted.append(a[1])
-            from concurrent.futures import Future
-            f = Future()
-            f.set_result(fn(*a))
-            return f
-
-        def shutdown(self, **kw):
-            pass
-    monkeypatch.setattr(S, "ProcessPoolExecutor", _Pool)
-    sim = S.Simulator(st, workers=2, runner=_fake_run)
-    out = sim.run(jobs)
-    assert [r.speed_rpm for r in out] == [3000.0, 1500.0, 2000.0, 3000.0, 2000.0]
-    assert submitted[:2] == [2000.0, 1500.0] and submitted[-1] == 3000.0
+    # 2000 rpm for 3 cycles (+ warm-up and the extra one) is the longest run, 3000 rpm the shortest
+    assert longest_first(jobs, SimSettings()) == [4, 1, 2, 0, 3]

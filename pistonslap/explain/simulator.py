@@ -192,6 +192,12 @@ def _expected_cost(job: SimJob, st: SimSettings) -> float:
     return (int(job.cycles) + int(st.warmup_cycles) + 1) * 120.0 / float(job.speed_rpm)
 
 
+def longest_first(jobs: list[SimJob], st: SimSettings) -> list[int]:
+    """Indices of ``jobs`` by decreasing expected cost (stable for ties): the order a
+    batch is submitted to the workers in, so that the last one to start is a short one."""
+    return sorted(range(len(jobs)), key=lambda i: -_expected_cost(jobs[i], st))
+
+
 class Simulator:
     """Run batches of simulations with caching and ``workers`` processes.
 
@@ -321,8 +327,8 @@ class Simulator:
                     self._pool = ProcessPoolExecutor(max_workers=self.workers)
                 # longest first (a run costs ~ its simulated time, cycles / speed): the pool's
                 # last job is then a short one, and the batch ends sooner; results keep job order
-                order = sorted(range(len(items)), key=lambda i: -_expected_cost(items[i][1], st))
-                futs = {i: self._pool.submit(self._runner, *args[i]) for i in order}
+                futs = {i: self._pool.submit(self._runner, *args[i])
+                        for i in longest_first([j for _, j in items], st)}
                 results = [futs[i].result() for i in range(len(items))]
             else:
                 results = [self._runner(*a) for a in args]
