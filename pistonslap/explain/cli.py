@@ -52,7 +52,6 @@ def _run(args) -> int:
         raise ConfigError("--max-terms", args.max_terms, ">= 1")
     engine = load_engine(args.engine)
     recs = [Recording.read(f) for f in args.files]   # never reads /truth
-    fs = recs[0]["accel"].fs
     t0 = time.perf_counter()
 
     def say(msg):
@@ -62,7 +61,9 @@ def _run(args) -> int:
     out = Path(args.out)
     if args.step_s is not None and not args.step_s > 0:
         raise ConfigError("--step-s", args.step_s, "> 0 (s)")
-    st = ExplainSettings(sim=SimSettings(cycles=args.cycles, fs=fs, block=args.block, step_s=args.step_s),
+    # the model is simulated at its own rate whatever the recordings' (their solver step is a
+    # model setting; recordings at another rate are resampled to it, see explain.problem)
+    st = ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),
                          selector=SelectorSettings(max_terms=args.max_terms),
                          library=tuple(s.strip() for s in args.library.split(",")) if args.library else None,
                          n_fit=args.fit_ops, workers=args.workers,
