@@ -92,7 +92,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
         except ValueError:
             pass  # torn report: run again (its simulations are cached)
     recs = [Recording.read(r["file"]) for r in rows]  # never reads /truth
-    st = ExplainSettings(sim=SimSettings(cycles=EXPLAIN_CYCLES, fs=recs[0]["accel"].fs, block=block_path),
+    st = ExplainSettings(sim=SimSettings(cycles=EXPLAIN_CYCLES, block=block_path),   # the model's own rate
                          selector=selector,
                          n_fit=len(recs), workers=max(1, int(workers or 2)),
                          # content-keyed: shared by every update in this work folder
