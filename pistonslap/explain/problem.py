@@ -243,10 +243,12 @@ class Problem:
         twice its cycles and judged on the second half only (a replication: the slap model is
         chaotic, so one block of cycles can match a recording's local feature by chance).
         The model as given takes them from its reference run when that is long enough."""
-        jobs, todo = {}, []
+        jobs, todo, keys = {}, [], []
         for m in models:
+            keys.append([])
             for o in ops:
                 k, job, n = self._next_job(m, o)
+                keys[-1].append(k)
                 if k in self._feat_next:
                     continue
                 if self.reference_cycles > job.cycles:
@@ -265,9 +267,9 @@ class Problem:
         recs = [self.rec_features[o] for o in ops]
         mv = [self.model_var[o] for o in ops]
         refs = [self.ref_features[o] for o in ops]
-        return [self._scaled(compare_all(recs, [self._feat_next[self._next_job(m, o)[0]] for o in ops],
+        return [self._scaled(compare_all(recs, [self._feat_next[k] for k in ks],
                                          self.settings, model_vars=mv, sim_refs=refs), ops)
-                for m in models]
+                for ks in keys]
 
     @staticmethod
     def residual(comps: list[Comparison]) -> np.ndarray:
