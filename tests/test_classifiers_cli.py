@@ -151,3 +151,20 @@ def test_diagnose_calibration_rebuilds_a_per_harmonic_table(model_dir, tmp_path,
     g = back.reference_gains["gains"][0]
     # squared envelope of a chain at half sensitivity: about 4x the gain in most harmonics
     assert 2.5 < float(sorted(g)[len(g) // 2]) < 6.5
+
+
+def test_diagnose_refuses_a_dead_sensor_and_notes_an_unlike_level(model_dir, tmp_path, capsys):
+    dead = _rec(1500.0, 50.0, 1.0, 1, seed=2201)
+    dead["accel"].data[:] = 0.0
+    dead.write(tmp_path / "dead.h5")
+    assert main(["diagnose", "--model", str(model_dir), str(tmp_path / "dead.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "accel: every sample equals 0" in err and "Traceback" not in err
+    # a normal engine recorded in g but labelled m/s^2: diagnosed, with a note saying so
+    g = _rec(1500.0, 50.0, 1.0, 1, seed=2202)
+    g["accel"].data[:] /= 9.81
+    g.write(tmp_path / "in_g.h5")
+    assert main(["diagnose", "--model", str(model_dir), str(tmp_path / "in_g.h5")]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["recording"].endswith("in_g.h5")
+    assert "quieter than anything it was trained on" in out.err

@@ -242,3 +242,26 @@ def test_a_rater_that_learned_nothing_gives_no_severity(train, test_set):
             assert (o["severity"] is None) == (s == 3000.0)
             assert (o["clearance_ratio"] is None) == (s == 3000.0)
     assert any(o["slap"] and o["severity"] is not None for o in out)
+
+
+def test_level_range_tells_recordings_unlike_the_training_rows(pipe, train, test_set, tmp_path):
+    from pistonslap.classifiers.cli import LEVEL_MARGIN_DECADES, level_note
+    lo, hi = pipe.level_range_
+    lv = pipe.level_excess(train.amplitudes, train.speed_rpm, train.load_Nm, gain=1.0)
+    assert lo == pytest.approx(lv.min()) and hi == pytest.approx(lv.max()) and lo < 0 < hi
+    row = (test_set.amplitudes[:1], test_set.speed_rpm[:1], test_set.load_Nm[:1])
+    assert level_note(pipe, *row) is None
+    # a channel in g stored as m/s^2: the squared envelope ~96x too small
+    quiet = level_note(pipe, row[0] / 9.81 ** 2, *row[1:])
+    assert quiet is not None and "quieter than anything it was trained on" in quiet
+    own = float(pipe.level_excess(*row)[0])
+    scale = 10 ** (hi + LEVEL_MARGIN_DECADES + 0.1 - own)
+    assert "louder" in level_note(pipe, row[0] * scale, *row[1:])
+    loaded = DiagnosisPipeline.load(pipe.save(tmp_path / "m"))
+    assert loaded.level_range_ == pytest.approx(pipe.level_range_)
+    # a model saved before the level range existed loads without it (no check, no note)
+    meta = json.loads((tmp_path / "m" / "model.json").read_text())
+    meta.pop("level_range")
+    (tmp_path / "m" / "model.json").write_text(json.dumps(meta))
+    old = DiagnosisPipeline.load(tmp_path / "m")
+    assert not hasattr(old, "level_range_") and level_note(old, row[0] / 1e3, *row[1:]) is None

@@ -87,12 +87,31 @@ def test_null_says_nothing_missing(env):
     rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "null")
     assert rep["verdict"] == "nothing missing", rep["mismatch"]
     assert rep["found"] == [] and rep["unexplained"] == []
+    assert rep["notes"] == []       # a gain of 1.15 is a measuring chain's, not worth a note
     out = env["dir"] / "null"
     data = json.loads((out / "report.json").read_text())
     for key in ("found", "unexplained", "mismatch", "residual", "updated_engine"):
         assert key in data
     assert set(data["residual"]) >= {"before", "after", "held_out_before", "held_out_after"}
     assert (out / "report.html").exists() and (out / "updated_engine.yaml").exists()
+
+
+def test_a_channel_in_g_labelled_m_s2_is_absorbed_by_the_gain_and_noted(env):
+    rec = _truth(env, gain=1.15 / 9.81)
+    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "in_g")
+    assert rep["verdict"] == "nothing missing", rep["mismatch"]
+    assert rep["gain"]["before"] == pytest.approx(1.15 / 9.81, rel=0.1)
+    assert any("unit and sensitivity" in n for n in rep["notes"])
+    assert json.loads((env["dir"] / "in_g" / "report.json").read_text())["notes"] == rep["notes"]
+
+
+def test_gain_notes_name_a_far_gain_and_a_gain_at_its_bound():
+    import math
+    from pistonslap.explain.pipeline import gain_notes
+    assert gain_notes(1.2, math.log(10.0)) == []
+    assert "0.102" in gain_notes(0.102, math.log(10.0))[0]
+    assert "ran to its bound" in gain_notes(10.0, math.log(10.0))[0]
+    assert "ran to its bound" in gain_notes(0.1, math.log(10.0))[0]
 
 
 def test_a_recording_sampled_slower_than_the_model_is_compared_on_common_bands(env):

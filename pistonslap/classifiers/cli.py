@@ -15,6 +15,32 @@ def _speed_note(pipe, speed_rpm, cylinder):
     return None
 
 
+#: decades beyond the training rows' level span before a recording is called unlike them
+LEVEL_MARGIN_DECADES = 0.5
+
+
+def level_note(pipe, amplitudes, speed_rpm, load_Nm):
+    """A note when a recording's overall level lies outside what the model trained on, else None.
+
+    The level is :meth:`DiagnosisPipeline.level_excess` (median log10 excess of
+    the harmonics over the normal engine); the model's training rows span
+    ``level_range_``. Beyond it by more than :data:`LEVEL_MARGIN_DECADES` the
+    networks extrapolate: the usual causes are a unit mislabelled (g read as
+    m/s^2 is -0.99), another sensor position or mounting, or another engine.
+    """
+    if not hasattr(pipe, "level_range_"):
+        return None
+    lv = float(pipe.level_excess(amplitudes, speed_rpm, load_Nm)[0])
+    lo, hi = pipe.level_range_
+    if lo - LEVEL_MARGIN_DECADES <= lv <= hi + LEVEL_MARGIN_DECADES:
+        return None
+    side = "quieter" if lv < lo else "louder"
+    return (f"vibration level {10 ** lv:.3g} x the model's normal engine (median over harmonics), "
+            f"{side} than anything it was trained on ({10 ** lo:.3g}-{10 ** hi:.3g} x): the "
+            "diagnosis is an extrapolation; check the channel's unit, the sensor's position and "
+            "mounting, and the calibration (--calibration)")
+
+
 def diagnose_file(pipe, path):
     """Diagnose one recording file with a loaded :class:`DiagnosisPipeline`.
 
@@ -45,6 +71,9 @@ def diagnose_file(pipe, path):
     except ValueError as e:  # e.g. load_Nm <= 0 in the file, or features unlike training
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes)
+    level = level_note(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm)
+    if level:
+        notes.append(level)
     if d["slap"]:
         note = _speed_note(pipe, rec.speed_rpm, d["cylinder"])
         if note:

@@ -473,7 +473,40 @@ class DiagnosisPipeline(BaseEstimator):
         self.rater_.fit(self._rater_inputs(A[s], sev), y_sev[s], speed_rpm=speed[s], load_Nm=load[s],
                         cylinder=y_cyl[s].astype(int))
         self.n_harmonics_ = int(A.shape[1])
+        self.__dict__.pop("level_range_", None)
+        if hasattr(self, "baseline_amplitude_"):
+            lv = self.level_excess(A, speed, load, gain=1.0)
+            self.level_range_ = (float(lv.min()), float(lv.max()))
         return self
+
+    def level_excess(self, amplitudes, speed_rpm, load_Nm, gain=None):
+        """Overall level of rows against the normal engine: median over harmonics of log10 excess.
+
+        0 = as loud as the model's normal engine at the nearest operating point;
+        -1 = ten times quieter in most harmonics. Compared with ``level_range_``
+        (the training rows' span) it tells a recording the model has never seen
+        the like of: a channel in g labelled m/s^2 reads about -1.
+
+        Parameters
+        ----------
+        amplitudes : array-like, shape (n, n_harmonics)
+        speed_rpm, load_Nm : float or array-like, shape (n,)
+        gain : float or ndarray, optional
+            Level reference; default the model's (``reference_gain(s)``).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
+        if not hasattr(self, "baseline_amplitude_"):
+            raise ValueError("level_excess: the model has no normal baseline amplitudes")
+        A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+        n = A.shape[0]
+        s = np.broadcast_to(np.asarray(speed_rpm, dtype=float), (n,))
+        q = np.broadcast_to(np.asarray(load_Nm, dtype=float), (n,))
+        g = self._gain(A, s, q) if gain is None else gain
+        return np.median(excess_log_amplitudes(A, s, q, self.baseline_points_,
+                                               self.baseline_amplitude_, g), axis=1)
 
     def _fit_detector_rows(self, detector_rows, n_harmonics):
         if not isinstance(self.detector_, DetectionEnsemble):
@@ -693,6 +726,7 @@ class DiagnosisPipeline(BaseEstimator):
                 "reference_gains": self.reference_gains,
                 "threshold": float(self.threshold),
                 "signal_settings": _jsonable(self.signal_settings),
+                "level_range": (list(self.level_range_) if hasattr(self, "level_range_") else None),
                 "stages": stages,
                 "weights_sha256": hashlib.sha256(blob).hexdigest()}
         text = json.dumps(meta, indent=1).encode()
@@ -774,6 +808,9 @@ class DiagnosisPipeline(BaseEstimator):
                         raise ValueError("baseline arrays do not match the harmonics")
             if pipe.amplitude_reference == "normal" and not hasattr(pipe, "baseline_amplitude_"):
                 raise ValueError("amplitude_reference='normal' but no baseline:amp array")
+            lr = meta.get("level_range")       # models saved before it: no level check
+            if lr is not None and hasattr(pipe, "baseline_amplitude_"):
+                pipe.level_range_ = (float(lr[0]), float(lr[1]))
         except (KeyError, TypeError, ValueError, OSError) as e:
             raise ModelError(f"{where}: model files are incomplete or corrupt ({type(e).__name__}: "
                              f"{e})") from None

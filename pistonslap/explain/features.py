@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from ..config import ConfigError, PistonslapError
+from ..signal.quality import vibration_notes
 
 __all__ = ["FeatureSpec", "Aligned", "align", "pressure_peaks", "DEFAULT_BANDS_HZ"]
 
@@ -192,6 +193,7 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     nw = spec.n_windows
     spc = spec.samples_per_cycle
     x = accel.data
+    quality = [] if "crank_angle" in rec else vibration_notes(x, spec.channel)
     lo, hi = spec.common_band_hz
     hi = min(hi, 0.45 * accel.fs)
     m = 0      # samples of periodic extension added at each end (simulations only)
@@ -238,7 +240,7 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
     return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,
                    energy=energy, crank_deg=crank_deg, envelope_cycles=env_cycles,
                    speed_rpm=float(rec.speed_rpm), load_Nm=float(rec.load_Nm),
-                   firing_method=method, notes=[note], pressure_peak_Pa=p_peak,
+                   firing_method=method, notes=[note] + quality, pressure_peak_Pa=p_peak,
                    pressure_peak_deg=p_deg)
 
 

@@ -57,6 +57,28 @@ class ExplainSettings:
     reference_cycles: int = 3
 
 
+#: a fitted sensor gain beyond this factor either way is called far from the model's level
+GAIN_NOTE_FACTOR = 3.0
+
+
+def gain_notes(gain: float, max_gain_ln: float) -> list[str]:
+    """Notes on a fitted sensor gain far from 1 (a unit or sensitivity error is likelier
+    than a measuring chain that far off) or at its bound (the level mismatch is larger than
+    the fit may absorb, and what is left will look like missing physics)."""
+    out = []
+    at_bound = abs(abs(math.log(gain)) - max_gain_ln) < 1e-3 * max_gain_ln
+    if at_bound:
+        out.append(f"the sensor gain ran to its bound ({gain:.3g}; allowed "
+                   f"{math.exp(-max_gain_ln):.3g}-{math.exp(max_gain_ln):.3g}): the recordings' "
+                   "level is further from the model's than a measuring chain explains; check "
+                   "the accelerometer channel's unit and sensitivity before reading what follows")
+    elif not (1 / GAIN_NOTE_FACTOR <= gain <= GAIN_NOTE_FACTOR):
+        out.append(f"the fitted sensor gain is {gain:.3g} (recording over model, in amplitude): "
+                   "check the accelerometer channel's unit and sensitivity (a channel in g "
+                   "labelled m/s^2 reads 0.102)")
+    return out
+
+
 def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int, weight=None) -> list[int]:
     """Indices of ``n_fit`` operating points spread over (speed, load).
 
@@ -149,6 +171,9 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                           base_cycles=st.sim.cycles, progress=say)
         say(f"[1/5] align: {len(recordings)} recording(s) on crank angle, "
             f"{len(problem.spec.bands_hz)} bands x {problem.spec.n_windows} windows")
+        for k, f in enumerate(problem.rec_features):
+            for note in f.notes[1:]:      # the first says how firing TDC was told; the rest warn
+                say(f"    note: recording {k + 1}: {note}")
         n = len(recordings)
         ops = [(r.speed_rpm, r.load_Nm) for r in recordings]
         n_fit = st.n_fit or max(1, math.ceil(n / 3))
@@ -164,6 +189,9 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         base_all = problem.compare([{}], all_ops, "the model as given")[0]
         say("      z scale (empirical null) per operating point: "
             + ", ".join(f"{c['scale']:.2f}" for c in calib))
+        notes = gain_notes(base_all[0].gain, st.compare.max_gain_ln)
+        for note in notes:
+            say(f"      note: {note}")
         alpha = st.compare.alpha
         mismatch = _regions_for(base_all, problem, all_ops, alpha)
         scat = scatter_significant(base_all, alpha)
@@ -271,7 +299,10 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                                                "nominal": p.nominal, "scale": p.scale}
                                               for p in c.parameters]} for c in lib],
                   "alignment": {"firing": [f.firing_method for f in problem.rec_features],
-                                "cycles": [f.n_cycles for f in problem.rec_features]},
+                                "cycles": [f.n_cycles for f in problem.rec_features],
+                                # warnings per recording (the first note says how firing TDC was told)
+                                "notes": [list(f.notes[1:]) for f in problem.rec_features]},
+                  "notes": notes,
                   "engine": engine_path or getattr(engine, "name", ""),
                   "timing_s": {"total": time.perf_counter() - t_start,
                                "base_simulations": t_base,

@@ -180,6 +180,11 @@ def _html(report: dict, figs) -> str:
              "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}"
              "</style></head><body>",
              f"<h1>pistonslap explain</h1><p><b>Verdict: {e(report['verdict'])}</b></p>"]
+    notes = list(report.get("notes") or []) + [
+        f"recording {k + 1}: {n}" for k, ns in enumerate(report.get("alignment", {}).get("notes", []))
+        for n in ns]
+    if notes:
+        parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{e(n)}</li>" for n in notes) + "</ul>")
     parts.append("<h2>Found</h2>")
     if report["found"]:
         parts.append("<table><tr><th>physics</th><th>parameter</th><th>value</th><th>CI95</th><th>evidence</th></tr>")

@@ -24,6 +24,7 @@ from .angular import angular_resample, synchronous_average
 from .envelope import DEFAULT_BAND_HZ, bandpass, squared_envelope
 from .harmonics import two_cycle_harmonics
 from .tacho import firing_pulses, speed_from_pulses, tacho_pulses
+from .quality import vibration_notes
 
 __all__ = ["EnvelopeFeatures", "envelope_features", "FIRING_METHODS"]
 
@@ -182,6 +183,7 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         from .resample import resample_recording
         rec = resample_recording(rec, fs_hz)
         acc = rec[channel]
+    quality = vibration_notes(acc.data, channel)   # refuses a dead sensor's constant channel
     method = firing
     if firing == "auto":
         method = "pressure" if "pressure_1" in rec else ("cam" if "cam" in rec else "vibration")
@@ -212,7 +214,7 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
     amp, ph = two_cycle_harmonics(mean, nh)
     amp_c, ph_c = two_cycle_harmonics(ang.cycles, nh)
     _, _, rpm = speed_from_pulses(fp.all_pulses_s)
-    notes = []
+    notes = list(quality)
     nominal = float(getattr(rec, "speed_rpm", rpm))
     if nominal > 0 and abs(rpm / nominal - 1) > 0.05:
         notes.append(f"tacho speed {rpm:.1f} rpm differs from the recording's nominal "

@@ -1,0 +1,79 @@
+"""Checks that a recorded vibration channel can carry a diagnosis at all.
+
+A dead or disconnected accelerometer gives a constant channel, whose
+squared envelope is zero: every stage downstream would read it as a quiet,
+healthy engine. A channel driven past its measuring range is clipped: the
+impacts the method lives on are cut flat, and what is left reads as a weaker
+slap, possibly in another cylinder. The first is refused, the second noted.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._checks import SignalError, as_signal
+
+__all__ = ["clipped_fraction", "vibration_notes"]
+
+#: a channel is called clipped when at least this share of its samples sit at its extremes
+#: (an unclipped analogue signal has one sample at each extreme)
+CLIP_FRACTION = 1e-3
+#: and at least this many of them (a short recording's single extremes are no evidence)
+CLIP_MIN_SAMPLES = 5
+
+
+def clipped_fraction(x, rel_tol: float = 1e-6) -> float:
+    """Share of samples at the signal's extreme values.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        A vibration signal (any unit).
+    rel_tol : float
+        A sample counts as at an extreme when within ``rel_tol * (max - min)``
+        of the maximum or of the minimum.
+
+    Returns
+    -------
+    float
+        In [0, 1]: about ``2 / n`` for an unclipped signal; a clipped channel
+        holds many samples at its rails.
+    """
+    a = as_signal(x, "x")
+    lo, hi = float(a.min()), float(a.max())
+    tol = rel_tol * (hi - lo)
+    if hi - lo <= 0:
+        return 1.0
+    return float(np.count_nonzero((a >= hi - tol) | (a <= lo + tol))) / a.size
+
+
+def vibration_notes(x, name: str = "accel") -> list[str]:
+    """Refuse a constant vibration channel; return notes on a clipped one.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+    name : str
+        Channel name used in messages.
+
+    Returns
+    -------
+    list of str
+        Empty, or one note saying what share of the samples is clipped.
+
+    Raises
+    ------
+    SignalError
+        Every sample has the same value (a dead or disconnected sensor).
+    """
+    a = as_signal(x, name)
+    lo, hi = float(a.min()), float(a.max())
+    if not hi > lo:
+        raise SignalError(f"{name}: every sample equals {lo:g}; allowed: a vibration signal "
+                          "that varies (a constant channel is a dead or disconnected sensor)")
+    frac = clipped_fraction(a)
+    n = int(round(frac * a.size))
+    if frac >= CLIP_FRACTION and n >= CLIP_MIN_SAMPLES:
+        return [f"{name}: {n} samples ({100 * frac:.2g} %) sit at the channel's extremes "
+                f"({lo:.4g} / {hi:.4g}): it looks clipped (measuring range exceeded); impacts "
+                "are cut flat, so slap reads weaker than it is"]
+    return []
