@@ -14,11 +14,10 @@ from ._checks import SignalError, as_signal
 
 __all__ = ["clipped_fraction", "vibration_notes"]
 
-#: a channel is called clipped when at least this share of its samples sit at its extremes
-#: (an unclipped analogue signal has one sample at each extreme)
-CLIP_FRACTION = 1e-3
-#: and at least this many of them (a short recording's single extremes are no evidence)
-CLIP_MIN_SAMPLES = 5
+#: a channel is called clipped when one of its extremes holds at least this many samples ...
+CLIP_MIN_SAMPLES = 3
+#: ... some of them consecutive (a flat top; an unclipped peak has one highest sample)
+CLIP_MIN_RUN = 2
 
 
 def clipped_fraction(x, rel_tol: float = 1e-6) -> float:
@@ -70,10 +69,16 @@ def vibration_notes(x, name: str = "accel") -> list[str]:
     if not hi > lo:
         raise SignalError(f"{name}: every sample equals {lo:g}; allowed: a vibration signal "
                           "that varies (a constant channel is a dead or disconnected sensor)")
-    frac = clipped_fraction(a)
-    n = int(round(frac * a.size))
-    if frac >= CLIP_FRACTION and n >= CLIP_MIN_SAMPLES:
-        return [f"{name}: {n} samples ({100 * frac:.2g} %) sit at the channel's extremes "
-                f"({lo:.4g} / {hi:.4g}): it looks clipped (measuring range exceeded); impacts "
-                "are cut flat, so slap reads weaker than it is"]
+    tol = 1e-6 * (hi - lo)
+    counts, runs = [], []
+    for at in (a >= hi - tol, a <= lo + tol):
+        counts.append(int(np.count_nonzero(at)))
+        # longest run of consecutive samples at this extreme
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], at.view(np.int8), [0]))))
+        runs.append(int((edges[1::2] - edges[::2]).max()) if edges.size else 0)
+    if max(counts) >= CLIP_MIN_SAMPLES and max(runs) >= CLIP_MIN_RUN:
+        n = sum(counts)
+        return [f"{name}: {n} samples ({100 * n / a.size:.2g} %) sit at the channel's extremes "
+                f"({lo:.4g} / {hi:.4g}), up to {max(runs)} in a row: it looks clipped (measuring "
+                "range exceeded); impacts are cut flat, so slap reads weaker than it is"]
     return []
