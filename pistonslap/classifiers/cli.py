@@ -26,7 +26,8 @@ def level_note(pipe, amplitudes, speed_rpm, load_Nm):
     the harmonics over the normal engine); the model's training rows span
     ``level_range_``. Beyond it by more than :data:`LEVEL_MARGIN_DECADES` the
     networks extrapolate: the usual causes are a unit mislabelled (g read as
-    m/s^2 is -0.99), another sensor position or mounting, or another engine.
+    m/s^2 is -1.98: the squared envelope scales with 9.81**2), another sensor
+    position or mounting, or another engine.
     """
     if not hasattr(pipe, "level_range_"):
         return None

@@ -485,7 +485,8 @@ class DiagnosisPipeline(BaseEstimator):
         0 = as loud as the model's normal engine at the nearest operating point;
         -1 = ten times quieter in most harmonics. Compared with ``level_range_``
         (the training rows' span) it tells a recording the model has never seen
-        the like of: a channel in g labelled m/s^2 reads about -1.
+        the like of: a channel in g labelled m/s^2 reads about -2 (the squared
+        envelope scales with the square of the unit, 9.81**2).
 
         Parameters
         ----------
