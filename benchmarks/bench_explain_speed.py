@@ -90,7 +90,8 @@ def main(argv=None):
     ap.add_argument("--step-s", type=float, default=None, help="solver step (s), truth and model")
     ap.add_argument("--cycles", type=int, default=1, help="engine cycles per explain simulation")
     ap.add_argument("--rec-cycles", type=int, default=4, help="engine cycles per truth recording")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=None,
+                    help="simulation processes (default: explain's, one more than the cores)")
     ap.add_argument("--repeat", type=int, default=1, help="cold explain runs (median reported)")
     ap.add_argument("--verbose", action="store_true")
     args = ap.parse_args(argv)

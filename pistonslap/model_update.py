@@ -94,7 +94,7 @@ def update_engine(engine_ref: str, calib_rows, block_path: str, work: Path, *, w
     recs = [Recording.read(r["file"]) for r in rows]  # never reads /truth
     st = ExplainSettings(sim=SimSettings(cycles=EXPLAIN_CYCLES, block=block_path),   # the model's own rate
                          selector=selector,
-                         n_fit=len(recs), workers=max(1, int(workers or 2)),
+                         n_fit=len(recs), workers=None if workers is None else max(1, int(workers)),
                          # content-keyed: shared by every update in this work folder
                          cache_dir=str(Path(work) / "model_update" / "sim_cache"))
     say(f"model update: explain on {len(recs)} calibration recording(s) "

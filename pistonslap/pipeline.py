@@ -725,8 +725,11 @@ def diagnose_rows(pipe, rows) -> list[dict]:
 
     Each result: the ``pistonslap diagnose`` fields plus the ungated stage
     outputs (``stage_cylinder``, ``stage_severity``, ``stage_clearance_ratio``)
-    for the report's case-by-case figures.
+    for the report's case-by-case figures, and ``notes``: what ``diagnose``
+    would say on stderr about the recording's level
+    (:func:`pistonslap.classifiers.cli.level_note`).
     """
+    from .classifiers.cli import level_note
     out = []
     for r in rows:
         a, p = r["amplitude"][None, :], r["phase_deg"][None, :]
@@ -735,7 +738,8 @@ def diagnose_rows(pipe, rows) -> list[dict]:
         st = pipe.stages(a, p, s, q)
         out.append({"recording": r["file"], "case_id": r["case_id"], "speed_rpm": s, "load_Nm": q, **d,
                     "stage_cylinder": int(st["cylinder"][0]), "stage_severity": float(st["severity"][0]),
-                    "stage_clearance_ratio": float(st["clearance_ratio"][0])})
+                    "stage_clearance_ratio": float(st["clearance_ratio"][0]),
+                    "notes": [n for n in (level_note(pipe, a, s, q),) if n]})
     return out
 
 

@@ -28,3 +28,15 @@ def test_a_batch_is_submitted_longest_run_first():
     jobs = [SimJob(eng, v, 80.0, 1) for v in (3000.0, 1500.0, 2000.0, 3000.0)] + [SimJob(eng, 2000.0, 80.0, 3)]
     # 2000 rpm for 3 cycles (+ warm-up and the extra one) is the longest run, 3000 rpm the shortest
     assert longest_first(jobs, SimSettings()) == [4, 1, 2, 0, 3]
+
+
+def test_default_workers_is_one_more_than_the_cores(monkeypatch):
+    import os
+    from pistonslap.explain import simulator as S
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert S.default_workers() == 3
+    sim = S.Simulator(S.SimSettings())
+    assert sim.workers == 3
+    assert S.Simulator(S.SimSettings(), workers=1).workers == 1
+    from pistonslap.explain.pipeline import ExplainSettings
+    assert ExplainSettings().workers is None

@@ -26,7 +26,9 @@ def register(subparsers):
     p.add_argument("--step-s", type=float, default=None,
                    help="solver step of the model simulations, s (default: 4 steps per output "
                         "sample, 9.77 us at 25.6 kHz)")
-    p.add_argument("--workers", type=int, default=2, help="simulation processes (default 2)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="simulation processes (default: one more than the cores, which fills the "
+                        "gaps uneven batches leave)")
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="simulation cache folder (default: DIR/sim_cache)")
     p.add_argument("--max-terms", type=int, default=2, help="most physics terms to add (default 2)")
@@ -46,7 +48,7 @@ def _run(args) -> int:
 
     if args.cycles < 1:
         raise ConfigError("--cycles", args.cycles, ">= 1")
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", args.workers, ">= 1")
     if args.max_terms < 1:
         raise ConfigError("--max-terms", args.max_terms, ">= 1")

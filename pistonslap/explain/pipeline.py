@@ -51,7 +51,8 @@ class ExplainSettings:
     spec: FeatureSpec = field(default_factory=FeatureSpec)
     library: tuple | None = None      #: candidate names (None = all)
     n_fit: int | None = None          #: fit operating points (None: ceil(n/3), at least 1)
-    workers: int = 2
+    #: simulation processes; None: one more than the cores (:func:`.simulator.default_workers`)
+    workers: int | None = None
     cache_dir: str | None = None
     #: cycles of the reference run of the model as given (its own scatter)
     reference_cycles: int = 3

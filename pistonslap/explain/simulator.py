@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["SimSettings", "Simulator", "SimJob"]
+__all__ = ["SimSettings", "Simulator", "SimJob", "default_workers"]
 
 KEEP_CHANNELS = ("accel", "tacho", "pressure_1", "crank_angle")
 _CACHE_VERSION = 3
@@ -187,6 +187,25 @@ def _to_recording(d: dict):
                      truth={"cycle_phase_deg": float(d.get("_phase_deg", 0.0))})
 
 
+def default_workers() -> int:
+    """Simulation processes explain uses by default: one more than the cores it may run on.
+
+    explain simulates in batches whose jobs rarely divide evenly among the workers (a
+    fit's evaluation is one run per fit point: 1500 / 1500 / 3000 rpm on two workers
+    is 1.5 rounds where the work is 1.25), so with one process per core a core idles
+    at the end of most batches (12 % of the workers' time on the nine-point speed
+    case). A third process on two cores fills those gaps; the operating system shares
+    the cores while all three run. Measured on that case (same 129 simulations, same
+    answer): 1008 s with 2 workers, 853 s with 3. The results do not depend on the
+    number of workers.
+    """
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, n) + 1
+
+
 def _expected_cost(job: SimJob, st: SimSettings) -> float:
     """Simulated time of a job (s): what its run costs, up to a constant."""
     return (int(job.cycles) + int(st.warmup_cycles) + 1) * 120.0 / float(job.speed_rpm)
@@ -209,11 +228,11 @@ class Simulator:
         Wall time spent waiting for simulations.
     """
 
-    def __init__(self, settings: SimSettings | None = None, *, workers: int = 2,
+    def __init__(self, settings: SimSettings | None = None, *, workers: int | None = None,
                  cache_dir: str | os.PathLike | None = None,
                  progress: Callable[[str], None] | None = None, runner=None):
         self.settings = settings or SimSettings()
-        self.workers = max(1, int(workers))
+        self.workers = default_workers() if workers is None else max(1, int(workers))
         self.cache_dir = Path(cache_dir) if cache_dir else None
         if self.cache_dir:
             self.cache_dir.mkdir(parents=True, exist_ok=True)

@@ -331,10 +331,13 @@ def _html(R) -> str:
                   f"{100 * v['max_abs_rel_ratio_error']:.1f}%"] for r, v in sev["by_ratio"].items()])
     case_rows = [[i + 1, c["fault_state"], c["speed_rpm"], c["load_Nm"], c["p_slap"],
                   "slap" if c["slap"] else "normal", c["true_cylinder"], c["stage_cylinder"],
-                  c["true_clearance_ratio"], c["stage_severity"], c["stage_clearance_ratio"]]
+                  c["true_clearance_ratio"], c["stage_severity"], c["stage_clearance_ratio"],
+                  # diagnose's note, shortened: the level lies outside the training rows' span
+                  "; ".join(("level above training" if "louder" in n else "level below training")
+                            if n.startswith("vibration level") else n for n in c.get("notes", []))]
                  for i, c in enumerate(R["cases"])]
     cases_tab = _table(["#", "truth (fault state)", "rpm", "N m", "MLP1 p_slap", "decision", "true cyl",
-                        "PNN cyl", "true ratio", "MLP2 severity", "rated ratio"], case_rows, "small")
+                        "PNN cyl", "true ratio", "MLP2 severity", "rated ratio", "note"], case_rows, "small")
     tr = R["training"]
     tfit = tr["training_fit"]
     T = R["timings_s"]

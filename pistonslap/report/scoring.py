@@ -194,6 +194,7 @@ def score(diagnosis: list[dict], truths: list[dict]) -> dict:
                       "severity": d["severity"], "clearance_ratio": d["clearance_ratio"],
                       "stage_cylinder": d["stage_cylinder"], "stage_severity": d["stage_severity"],
                       "stage_clearance_ratio": d["stage_clearance_ratio"],
-                      "ratio_rel_error": None if not np.isfinite(e) else float(e)})
+                      "ratio_rel_error": None if not np.isfinite(e) else float(e),
+                      "notes": list(d.get("notes", []))})
     return {"detection": det, "localization": loc, "severity": sevd, "targets": targets,
             "cases": cases, "seed": SEED_RESULTS}
