@@ -44,6 +44,8 @@ from .config import ConfigError, PistonslapError, check_choice, check_range
 KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
 PIPELINE_SCHEMA = 4
+#: what the report holds; a new value rebuilds reports (not the simulations or the model)
+REPORT_VERSION = 2    # 2: per-case notes on the recording's level
 MARKER = "run.json"
 
 
@@ -866,7 +868,8 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     stage(6, "scoring against the rig's /truth and writing the report")
     t = time.perf_counter()
     from .report import write_report
-    rkey = _key({"schema": PIPELINE_SCHEMA, "train": tkey, "rig": [r["case_id"] for r in rrows],
+    rkey = _key({"schema": PIPELINE_SCHEMA, "report": REPORT_VERSION, "train": tkey,
+                 "rig": [r["case_id"] for r in rrows],
                  "update": update and update["report"],
                  "diagnosis": [[d["p_slap"], d["stage_cylinder"], d["stage_severity"]] for d in diag]})
     results = _reusable_report(work / "report", rkey)
