@@ -302,3 +302,17 @@ def test_the_gain_fit_minimises_the_full_chi2_computed_once_per_recording():
     best = sum(c.chi2 for c in comps)
     for d in (-0.01, 0.01):
         assert best <= sum(_comparison(g, lg + d, st).chi2 for g in parts) + 1e-9
+
+
+def test_align_keeps_the_regular_cycles_around_a_dropped_tacho_pulse():
+    rec = synth(n_cycles=10)
+    full = align(rec, FeatureSpec())
+    x = rec["tacho"].data
+    on = np.flatnonzero(x > 2.5)
+    first = on[np.r_[True, np.diff(on) > 1]]        # the pulses' first samples
+    k = first[-5]
+    x[k:k + int(0.002 * FS)] = 0.0                  # one pulse lost near the end
+    dropped = align(rec, FeatureSpec())
+    assert any("pulses left out" in n for n in dropped.notes)
+    assert 2 <= dropped.n_cycles < full.n_cycles
+    assert not any("left out" in n for n in full.notes)

@@ -124,3 +124,33 @@ def test_tacho_offset_is_taken_out(offset):
     assert abs(naive.crank_deg[np.argmax(naive.mean)] - (15.0 - offset) % 720) <= 0.5
     with pytest.raises(ConfigError, match="tacho_offset_deg"):
         envelope_features(rec, tacho_offset_deg=400.0)
+
+
+def test_regular_pulses_keeps_the_longest_clean_run():
+    from pistonslap.signal.tacho import regular_pulses
+    t = np.arange(20) * 0.03
+    kept, note = regular_pulses(t)
+    assert note is None and np.array_equal(kept, t)
+    missing = np.delete(t, 6)                 # a dropout: runs of 6 and 13 pulses
+    kept, note = regular_pulses(missing)
+    assert np.array_equal(kept, t[7:]) and "6 of 19 pulses left out" in note
+    extra = np.sort(np.r_[t, 0.435])          # a glitch between pulses 14 and 15
+    kept, note = regular_pulses(extra)
+    assert np.array_equal(kept, t[:15]) and "missing or spurious" in note
+    with pytest.raises(SignalError, match="missing or spurious"):
+        regular_pulses(np.delete(t, [3, 7, 11, 15]))   # no run of 5 regular pulses
+
+
+def test_a_dropped_tacho_pulse_costs_its_cycles_not_the_recording():
+    from pistonslap.signal.tacho import tacho_pulses
+    rec = synthetic_recording(2000.0, 1.0, bursts=[(15.0, 4.0)], noise_std=0.5, cam=True, seed=5)
+    clean = envelope_features(rec)
+    ch = rec["tacho"]
+    p = tacho_pulses(ch.data, ch.fs)
+    k = int(round(p[-4] * ch.fs))             # blank a pulse near the end: its cycles go
+    ch.data[k - int(0.002 * ch.fs):k + int(0.010 * ch.fs)] = ch.data.min()   # the whole pulse
+    f = envelope_features(rec)
+    assert any("pulses left out" in n for n in f.notes)
+    assert f.cycles.shape[0] < clean.cycles.shape[0]
+    # the cycles kept are the clean recording's own: the first harmonics agree closely
+    np.testing.assert_allclose(f.amplitude[:4], clean.amplitude[:4], rtol=0.15)

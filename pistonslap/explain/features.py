@@ -148,10 +148,14 @@ class Aligned:
         return 2 * np.abs(c), np.degrees(np.angle(c))
 
 
-def _firing(rec, accel, spec: FeatureSpec):
-    from ..signal.tacho import check_stated_speed, firing_pulses, tacho_pulses
+def _firing(rec, accel, spec: FeatureSpec, notes: list | None = None):
+    from ..signal.tacho import check_stated_speed, firing_pulses, regular_pulses, tacho_pulses
     tacho = rec["tacho"]
     pulses = tacho_pulses(tacho.data, tacho.fs)
+    if pulses.size >= 5:     # a dropout or glitch costs the cycles around it, not the recording
+        pulses, note = regular_pulses(pulses)
+        if note and notes is not None:
+            notes.append(note)
     if pulses.size >= 2:
         check_stated_speed(pulses, rec.speed_rpm)
     pressure = None
@@ -212,7 +216,7 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
         env_c = _band_envelope(x, accel.fs, lo, hi)
     else:
         env_c = _band_envelope(x, accel.fs, lo, hi)
-        times, method, note = _tacho_times(rec, accel, env_c, spc)
+        times, method, note = _tacho_times(rec, accel, env_c, spc, quality)
         # cycles within 10 ms of either end carry filter edge effects: dropped while others remain
         edge = 0.01
         ok = (times[:, 0] >= edge) & (times[:, -1] <= (x.size - 1) / accel.fs - edge)
@@ -300,9 +304,9 @@ def _encoder_times(crank_deg: np.ndarray, fs: float, spc: int, phase_deg: float 
     return times, "crank angle channel", "crank angle from the crank_angle channel (simulation)"
 
 
-def _tacho_times(rec, accel, env_c, spc):
+def _tacho_times(rec, accel, env_c, spc, notes: list | None = None):
     from ..signal.angular import angular_resample
-    fp = _firing(rec, accel, None)
+    fp = _firing(rec, accel, None, notes)
     ang = angular_resample(env_c, accel.fs, np.asarray(fp.all_pulses_s, float), spc,
                            pulses_per_cycle=2, min_cycles=1)
     return ang.times_s, fp.method, fp.ambiguity

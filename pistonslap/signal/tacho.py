@@ -16,7 +16,7 @@ import numpy as np
 from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
-__all__ = ["tacho_pulses", "check_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
+__all__ = ["tacho_pulses", "check_pulses", "regular_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
            "firing_pulses"]
 
 
@@ -118,6 +118,63 @@ def check_pulses(times_s, *, max_jump: float = 0.5, name: str = "tacho") -> np.n
                     f"{name}: pulse interval jumps from {dt[i - 1] * 1e3:.3f} ms to {dt[i] * 1e3:.3f} ms "
                     f"at t={t[i]:.4f} s (missing or spurious pulse)")
     return t
+
+
+def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
+                   name: str = "tacho") -> tuple[np.ndarray, str | None]:
+    """The longest run of regularly spaced pulses, and a note when pulses were left out.
+
+    A long recording with one missing or spurious pulse (a dropout, a glitch
+    on the line) need not be lost: the cycles on either side of it are sound.
+    Intervals whose ratio to the previous one exceeds ``1 + max_jump`` either
+    way break the pulse train (as in :func:`check_pulses`); the longest
+    unbroken run is kept.
+
+    Parameters
+    ----------
+    times_s : array_like, shape (n,)
+        Pulse times (s), strictly increasing.
+    max_jump : float
+        Largest relative change of one interval against the previous.
+    min_pulses : int
+        Fewest pulses the kept run may have (5 = two 720-deg cycles at one
+        pulse per revolution).
+    name : str
+        Channel name used in messages.
+
+    Returns
+    -------
+    times : ndarray, shape (m,)
+        The kept pulses (all of them when the train is regular).
+    note : str or None
+        What was left out and why; None when nothing was.
+
+    Raises
+    ------
+    SignalError
+        No run of ``min_pulses`` regular pulses (the message of
+        :func:`check_pulses` for the first break).
+    """
+    t = np.asarray(times_s, dtype=float).ravel()
+    try:
+        return check_pulses(t, max_jump=max_jump, name=name), None
+    except SignalError as err:
+        first_error = err
+    if t.size < 3 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise first_error
+    dt = np.diff(t)
+    ratio = dt[1:] / dt[:-1]
+    # a break between interval k and k+1 where their ratio jumps
+    breaks = np.flatnonzero((ratio > 1 + max_jump) | (ratio < 1 / (1 + max_jump))) + 1
+    starts = np.concatenate(([0], breaks))          # runs of intervals [start, stop)
+    stops = np.concatenate((breaks, [dt.size]))
+    k = int(np.argmax(stops - starts))
+    a, b = int(starts[k]), int(stops[k])            # pulses a..b (b - a intervals)
+    if b - a + 1 < min_pulses:
+        raise first_error
+    kept = t[a:b + 1]
+    return kept, (f"{first_error} - {t.size - kept.size} of {t.size} pulses left out: using the "
+                  f"{kept.size} regular pulses from t={kept[0]:.4f} s to t={kept[-1]:.4f} s")
 
 
 def speed_from_pulses(times_s, pulses_per_rev: int = 1):
