@@ -105,6 +105,17 @@ def test_a_channel_in_g_labelled_m_s2_is_absorbed_by_the_gain_and_noted(env):
     assert json.loads((env["dir"] / "in_g" / "report.json").read_text())["notes"] == rep["notes"]
 
 
+def test_repeats_at_one_operating_point_are_pooled_and_a_file_given_twice_is_used_once(env):
+    a, b = _truth(env, seed=11), _truth(env, seed=12)
+    rep = _run(env, [a, b, a], ["sensor_resonance", "block_mode"], "repeats")
+    assert rep["verdict"] == "nothing missing", rep["mismatch"]
+    assert rep["alignment"]["operating_points"] == ["2000 rpm 80 N m"]
+    single = _run(env, [a], ["sensor_resonance", "block_mode"], "single")
+    assert rep["alignment"]["cycles"] == [2 * single["alignment"]["cycles"][0]]
+    assert any("pooled" in n for n in rep["notes"])
+    assert any("recording 3 holds the same vibration samples as recording 1" in n for n in rep["notes"])
+
+
 def test_gain_notes_name_a_far_gain_and_a_gain_at_its_bound():
     import math
     from pistonslap.explain.pipeline import gain_notes

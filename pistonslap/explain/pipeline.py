@@ -170,13 +170,16 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         refs_in = {k: _check_model(f"reference_models.{k}", m, lib) for k, m in refs_in.items()}
         problem = Problem(engine, recordings, lib, sim, st.spec, st.compare,
                           base_cycles=st.sim.cycles, progress=say)
-        say(f"[1/5] align: {len(recordings)} recording(s) on crank angle, "
+        say(f"[1/5] align: {len(recordings)} recording(s) on crank angle at "
+            f"{len(problem.recordings)} operating point(s), "
             f"{len(problem.spec.bands_hz)} bands x {problem.spec.n_windows} windows")
+        for note in problem.pooling:
+            say(f"    note: {note}")
         for k, f in enumerate(problem.rec_features):
             for note in f.notes[1:]:      # the first says how firing TDC was told; the rest warn
-                say(f"    note: recording {k + 1}: {note}")
-        n = len(recordings)
-        ops = [(r.speed_rpm, r.load_Nm) for r in recordings]
+                say(f"    note: {problem.op_labels[k]}: {note}")
+        n = len(problem.recordings)
+        ops = [(r.speed_rpm, r.load_Nm) for r in problem.recordings]
         n_fit = st.n_fit or max(1, math.ceil(n / 3))
         all_ops = list(range(n))
 
@@ -299,11 +302,12 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                                "parameters": [{"name": p.name, "unit": p.unit, "bounds": [p.lo, p.hi],
                                                "nominal": p.nominal, "scale": p.scale}
                                               for p in c.parameters]} for c in lib],
-                  "alignment": {"firing": [f.firing_method for f in problem.rec_features],
+                  "alignment": {"operating_points": list(problem.op_labels),
+                                "firing": [f.firing_method for f in problem.rec_features],
                                 "cycles": [f.n_cycles for f in problem.rec_features],
                                 # warnings per recording (the first note says how firing TDC was told)
                                 "notes": [list(f.notes[1:]) for f in problem.rec_features]},
-                  "notes": notes,
+                  "notes": problem.pooling + notes,
                   "engine": engine_path or getattr(engine, "name", ""),
                   "timing_s": {"total": time.perf_counter() - t_start,
                                "base_simulations": t_base,

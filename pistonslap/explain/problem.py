@@ -33,6 +33,23 @@ def model_key(model: dict) -> str:
                       sort_keys=True)
 
 
+def _op_label(r) -> str:
+    return f"{r.speed_rpm:g} rpm {r.load_Nm:g} N m"
+
+
+def _pooled(a: Aligned, b: Aligned) -> Aligned:
+    """Features of ``a`` and ``b`` (the same operating point) as one recording's cycles."""
+    from dataclasses import replace
+
+    def cat(x, y):
+        return None if x is None or y is None else np.concatenate([x, y])
+    return replace(a, energy=np.concatenate([a.energy, b.energy], axis=1),
+                   envelope_cycles=np.concatenate([a.envelope_cycles, b.envelope_cycles]),
+                   pressure_peak_Pa=cat(a.pressure_peak_Pa, b.pressure_peak_Pa),
+                   pressure_peak_deg=cat(a.pressure_peak_deg, b.pressure_peak_deg),
+                   notes=list(a.notes) + list(b.notes[1:]))
+
+
 def _common_spec(spec: FeatureSpec, recordings, sim_fs: float) -> FeatureSpec:
     """``spec`` with the bands every recording and the simulation can carry.
 
@@ -81,16 +98,19 @@ class Problem:
         self.settings = settings or CompareSettings()
         self.base_cycles = int(base_cycles)
         self.progress = progress or (lambda m: None)
-        self.rec_features: list[Aligned] = [align(r, self.spec) for r in self.recordings]
-        self.op_labels = [f"{r.speed_rpm:g} rpm {r.load_Nm:g} N m" for r in self.recordings]
-        for k, f in enumerate(self.rec_features):
+        feats = [align(r, self.spec) for r in self.recordings]
+        for k, (r, f) in enumerate(zip(self.recordings, feats)):
             # the recording's cycle-to-cycle scatter is the noise floor: one cycle has none
             # (a 1.5-cycle null recording was read as two "unexplained" rings)
             if f.energy.shape[1] < MIN_RECORDED_CYCLES:
                 raise PistonslapError(
-                    f"recording {k + 1} ({self.op_labels[k]}): {f.energy.shape[1]} complete engine "
+                    f"recording {k + 1} ({_op_label(r)}): {f.energy.shape[1]} complete engine "
                     f"cycle(s) away from the file's ends; allowed: >= {MIN_RECORDED_CYCLES} "
                     f"(record at least {MIN_RECORDED_CYCLES} x 720 deg plus ~10 ms at each end)")
+        #: what pooling did (duplicates dropped, repeats pooled), for the report
+        self.pooling: list[str] = []
+        self.recordings, self.rec_features = self._pool(self.recordings, feats)
+        self.op_labels = [_op_label(r) for r in self.recordings]
         self._feat: dict = {}
         self.n_evaluations = 0
         #: per operating point, the empirical-null scale of the cell z's (1 = as computed);
@@ -103,6 +123,39 @@ class Problem:
         self.model_var: list = [None] * len(self.recordings)
         self.reference_cycles = 0
         self._feat_next: dict = {}
+
+    def _pool(self, recordings, feats):
+        """One entry per operating point: repeats pooled, duplicates dropped.
+
+        Each operating point is simulated once and every recording there is compared with
+        that one simulation, so two recordings at one point compared apart would count the
+        model's error there twice (the located mismatch's sums over operating points assume
+        independent points: a null trial given twice read "unexplained"). Their cycles are
+        pooled instead: one recording with more cycles. A file given twice (the same
+        vibration samples) is used once: pooled, its copies would narrow the noise floor.
+        Operating points match on the stated speed to 1 rpm and load to 0.1 N m.
+        """
+        import hashlib
+        out_r, out_f, where, seen = [], [], {}, {}
+        for k, (r, f) in enumerate(zip(recordings, feats)):
+            digest = hashlib.sha256(np.ascontiguousarray(r[self.spec.channel].data).tobytes()).hexdigest()
+            if digest in seen:
+                self.pooling.append(f"recording {k + 1} holds the same vibration samples as recording "
+                                    f"{seen[digest] + 1}: used once")
+                continue
+            seen[digest] = k
+            key = (round(float(r.speed_rpm)), round(float(r.load_Nm), 1))
+            if key in where:
+                i = where[key]
+                out_f[i] = _pooled(out_f[i], f)
+                self.pooling.append(f"recording {k + 1} is at the operating point of an earlier one "
+                                    f"({_op_label(r)}): their cycles are pooled "
+                                    f"({out_f[i].n_cycles} in all)")
+                continue
+            where[key] = len(out_r)
+            out_r.append(r)
+            out_f.append(f)
+        return out_r, out_f
 
     def set_reference(self, ops: list[int], cycles: int = 3, label: str = "reference") -> None:
         """Simulate the model as given over ``cycles`` cycles at ``ops``: its own

@@ -181,7 +181,8 @@ def _html(report: dict, figs) -> str:
              "</style></head><body>",
              f"<h1>pistonslap explain</h1><p><b>Verdict: {e(report['verdict'])}</b></p>"]
     notes = list(report.get("notes") or []) + [
-        f"recording {k + 1}: {n}" for k, ns in enumerate(report.get("alignment", {}).get("notes", []))
+        f"{lab}: {n}" for lab, ns in zip(report.get("alignment", {}).get("operating_points", []),
+                                         report.get("alignment", {}).get("notes", []))
         for n in ns]
     if notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{e(n)}</li>" for n in notes) + "</ul>")
