@@ -20,6 +20,19 @@ CLIP_MIN_SAMPLES = 3
 CLIP_MIN_RUN = 2
 
 
+def _at_extremes(a: np.ndarray, rel_tol: float):
+    """Per extreme (max, min): samples within ``rel_tol * (max - min)`` of it, and the
+    longest run of consecutive such samples."""
+    lo, hi = float(a.min()), float(a.max())
+    tol = rel_tol * (hi - lo)
+    counts, runs = [], []
+    for at in (a >= hi - tol, a <= lo + tol):
+        counts.append(int(np.count_nonzero(at)))
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], at.view(np.int8), [0]))))
+        runs.append(int((edges[1::2] - edges[::2]).max()) if edges.size else 0)
+    return counts, runs
+
+
 def clipped_fraction(x, rel_tol: float = 1e-6) -> float:
     """Share of samples at the signal's extreme values.
 
@@ -38,11 +51,9 @@ def clipped_fraction(x, rel_tol: float = 1e-6) -> float:
         holds many samples at its rails.
     """
     a = as_signal(x, "x")
-    lo, hi = float(a.min()), float(a.max())
-    tol = rel_tol * (hi - lo)
-    if hi - lo <= 0:
+    if not a.max() > a.min():
         return 1.0
-    return float(np.count_nonzero((a >= hi - tol) | (a <= lo + tol))) / a.size
+    return float(sum(_at_extremes(a, rel_tol)[0])) / a.size
 
 
 def vibration_notes(x, name: str = "accel") -> list[str]:
@@ -57,7 +68,7 @@ def vibration_notes(x, name: str = "accel") -> list[str]:
     Returns
     -------
     list of str
-        Empty, or one note saying what share of the samples is clipped.
+        Empty, or one note saying how many samples sit at the extremes.
 
     Raises
     ------
@@ -69,13 +80,7 @@ def vibration_notes(x, name: str = "accel") -> list[str]:
     if not hi > lo:
         raise SignalError(f"{name}: every sample equals {lo:g}; allowed: a vibration signal "
                           "that varies (a constant channel is a dead or disconnected sensor)")
-    tol = 1e-6 * (hi - lo)
-    counts, runs = [], []
-    for at in (a >= hi - tol, a <= lo + tol):
-        counts.append(int(np.count_nonzero(at)))
-        # longest run of consecutive samples at this extreme
-        edges = np.flatnonzero(np.diff(np.concatenate(([0], at.view(np.int8), [0]))))
-        runs.append(int((edges[1::2] - edges[::2]).max()) if edges.size else 0)
+    counts, runs = _at_extremes(a, 1e-6)
     if max(counts) >= CLIP_MIN_SAMPLES and max(runs) >= CLIP_MIN_RUN:
         n = sum(counts)
         return [f"{name}: {n} samples ({100 * n / a.size:.2g} %) sit at the channel's extremes "
