@@ -40,3 +40,23 @@ def test_default_workers_is_one_more_than_the_cores(monkeypatch):
     assert S.Simulator(S.SimSettings(), workers=1).workers == 1
     from pistonslap.explain.pipeline import ExplainSettings
     assert ExplainSettings().workers is None
+
+
+def test_progress_estimates_a_batch_from_the_ones_before():
+    import time
+    import numpy as np
+    from pistonslap.explain.simulator import Simulator
+
+    def fake(engine_map, speed, load, cycles, seed, st):
+        time.sleep(0.002 * cycles * 2000.0 / speed)      # cost ~ simulated time
+        x = np.zeros(64)
+        return {"_elapsed_s": 0.0, "_speed_rpm": speed, "_load_Nm": load, "_engine": "e",
+                "_phase_deg": 0.0, "accel": (x, 25600.0, "m/s^2", "acceleration")}
+    said = []
+    sim = Simulator(SimSettings(), workers=1, progress=said.append, runner=fake)
+    eng = default_engine()
+    sim.run([SimJob(eng, 2000.0, 80.0, c) for c in (1, 2)])
+    sim.run([SimJob(eng, 2000.0, 80.0, c) for c in (3, 4, 5)], label="next")
+    first, second = [m for m in said if "simulating" in m]
+    assert "~" not in first                 # nothing measured yet
+    assert "for next (~" in second and second.endswith(" s) ...")

@@ -244,6 +244,9 @@ class Simulator:
         self.n_hit = 0
         self.seconds = 0.0
         self.sim_seconds = 0.0
+        #: wall seconds per unit of expected cost (:func:`_expected_cost`) per process busy,
+        #: averaged over the batches so far: the progress line's estimate of the next batch
+        self._rate: float | None = None
 
     def close(self):
         if self._pool is not None:
@@ -337,8 +340,11 @@ class Simulator:
         self.n_hit += len(jobs) - len(todo)
         if todo:
             t0 = time.perf_counter()
-            self.progress(f"  simulating {len(todo)} case(s){' for ' + label if label else ''} ...")
             items = list(todo.items())
+            cost = sum(_expected_cost(j, st) for _, j in items)
+            busy = min(self.workers, len(items))
+            eta = "" if self._rate is None else f" (~{cost * self._rate / busy:.0f} s)"
+            self.progress(f"  simulating {len(todo)} case(s){' for ' + label if label else ''}{eta} ...")
             args = [(_engine_mapping(j.engine), j.speed_rpm, j.load_Nm, j.cycles, j.seed, st)
                     for _, j in items]
             if self.workers > 1 and len(items) > 1:
@@ -357,6 +363,8 @@ class Simulator:
             self.n_run += len(items)
             dt = time.perf_counter() - t0
             self.seconds += dt
+            r = dt * busy / max(cost, 1e-12)
+            self._rate = r if self._rate is None else 0.5 * (self._rate + r)
             self.progress(f"    {len(items)} simulation(s) in {dt:.1f} s "
                           f"({self.n_run} run, {self.n_hit} cached so far)")
         return [_to_recording(self._mem[k]) for k in keys]
