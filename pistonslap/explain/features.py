@@ -149,13 +149,9 @@ class Aligned:
 
 
 def _firing(rec, accel, spec: FeatureSpec, notes: list | None = None):
-    from ..signal.tacho import check_stated_speed, firing_pulses, regular_pulses, tacho_pulses
+    from ..signal.tacho import check_stated_speed, firing_pulses, usable_pulses
     tacho = rec["tacho"]
-    pulses = tacho_pulses(tacho.data, tacho.fs)
-    if pulses.size >= 5:     # a dropout or glitch costs the cycles around it, not the recording
-        pulses, note = regular_pulses(pulses)
-        if note and notes is not None:
-            notes.append(note)
+    pulses = usable_pulses(tacho.data, tacho.fs, notes)
     if pulses.size >= 2:
         check_stated_speed(pulses, rec.speed_rpm)
     pressure = None

@@ -269,11 +269,13 @@ class Problem:
 
     def compare(self, models: list[dict], ops: list[int], label: str = "") -> list[list[Comparison]]:
         feats = self.features(models, ops, label)
-        recs = [self.rec_features[o] for o in ops]
-        mv = [self.model_var[o] for o in ops]
-        refs = [self.ref_features[o] for o in ops]
-        return [self._scaled(compare_all(recs, f, self.settings, model_vars=mv, sim_refs=refs), ops)
-                for f in feats]
+        return [self._compared(f, ops) for f in feats]
+
+    def _compared(self, sims: list[Aligned], ops: list[int]) -> list[Comparison]:
+        """The recordings at ``ops`` against ``sims`` (one per op), on the fixed yardstick."""
+        return self._scaled(compare_all([self.rec_features[o] for o in ops], sims, self.settings,
+                                        model_vars=[self.model_var[o] for o in ops],
+                                        sim_refs=[self.ref_features[o] for o in ops]), ops)
 
     def _scaled(self, comps: list[Comparison], ops: list[int]) -> list[Comparison]:
         """Apply the fixed empirical-null scale of each operating point (:meth:`calibrate`)."""
@@ -317,12 +319,7 @@ class Problem:
                 for c, v in self._filters(m):
                     rec = c.transform(rec, v)
                 self._feat_next[k] = align(rec, self.spec).cycles(slice(n, 2 * n))
-        recs = [self.rec_features[o] for o in ops]
-        mv = [self.model_var[o] for o in ops]
-        refs = [self.ref_features[o] for o in ops]
-        return [self._scaled(compare_all(recs, [self._feat_next[k] for k in ks],
-                                         self.settings, model_vars=mv, sim_refs=refs), ops)
-                for ks in keys]
+        return [self._compared([self._feat_next[k] for k in ks], ops) for ks in keys]
 
     @staticmethod
     def residual(comps: list[Comparison]) -> np.ndarray:

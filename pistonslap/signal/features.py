@@ -23,7 +23,7 @@ from ._checks import SignalError, check_band, check_int
 from .angular import angular_resample, synchronous_average
 from .envelope import DEFAULT_BAND_HZ, bandpass, squared_envelope
 from .harmonics import two_cycle_harmonics
-from .tacho import firing_pulses, regular_pulses, speed_from_pulses, tacho_pulses
+from .tacho import firing_pulses, speed_from_pulses, usable_pulses
 from .quality import vibration_notes
 
 __all__ = ["EnvelopeFeatures", "envelope_features", "FIRING_METHODS"]
@@ -192,11 +192,7 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
     fs = _same_fs(rec, names)
     band = check_band(band_hz, fs)
 
-    pulses = tacho_pulses(rec["tacho"].data, fs)
-    if pulses.size >= 5:     # a dropout or glitch costs the cycles around it, not the recording
-        pulses, tacho_note = regular_pulses(pulses)
-        if tacho_note:
-            quality = quality + [tacho_note]
+    pulses = usable_pulses(rec["tacho"].data, fs, quality)
     if pulses.size < 5:
         raise SignalError(f"tacho: {pulses.size} pulse(s); need at least 5 (two 720-deg cycles)")
     kw = {}

@@ -16,7 +16,7 @@ import numpy as np
 from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
-__all__ = ["tacho_pulses", "check_pulses", "regular_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
+__all__ = ["tacho_pulses", "check_pulses", "regular_pulses", "usable_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
            "firing_pulses"]
 
 
@@ -91,6 +91,13 @@ def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: fl
     return (j - 1 + frac) / fs
 
 
+def _interval_breaks(dt: np.ndarray, max_jump: float) -> np.ndarray:
+    """Indices k of intervals ``dt[k]`` that differ from ``dt[k - 1]`` by more than
+    ``1 + max_jump`` either way (a missing or spurious pulse)."""
+    ratio = dt[1:] / dt[:-1]
+    return np.flatnonzero((ratio > 1 + max_jump) | (ratio < 1 / (1 + max_jump))) + 1
+
+
 def check_pulses(times_s, *, max_jump: float = 0.5, name: str = "tacho") -> np.ndarray:
     """Validate pulse times: increasing, and no interval jumping by more than ``max_jump``.
 
@@ -110,10 +117,9 @@ def check_pulses(times_s, *, max_jump: float = 0.5, name: str = "tacho") -> np.n
         if np.any(dt <= 0):
             raise SignalError(f"{name}: pulse times are not strictly increasing")
         if dt.size >= 2:
-            ratio = dt[1:] / dt[:-1]
-            bad = np.flatnonzero((ratio > 1 + max_jump) | (ratio < 1 / (1 + max_jump)))
+            bad = _interval_breaks(dt, max_jump)
             if bad.size:
-                i = int(bad[0]) + 1
+                i = int(bad[0])
                 raise SignalError(
                     f"{name}: pulse interval jumps from {dt[i - 1] * 1e3:.3f} ms to {dt[i] * 1e3:.3f} ms "
                     f"at t={t[i]:.4f} s (missing or spurious pulse)")
@@ -163,9 +169,7 @@ def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
     if t.size < 3 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise first_error
     dt = np.diff(t)
-    ratio = dt[1:] / dt[:-1]
-    # a break between interval k and k+1 where their ratio jumps
-    breaks = np.flatnonzero((ratio > 1 + max_jump) | (ratio < 1 / (1 + max_jump))) + 1
+    breaks = _interval_breaks(dt, max_jump)
     starts = np.concatenate(([0], breaks))          # runs of intervals [start, stop)
     stops = np.concatenate((breaks, [dt.size]))
     k = int(np.argmax(stops - starts))
@@ -175,6 +179,18 @@ def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
     kept = t[a:b + 1]
     return kept, (f"{first_error} - {t.size - kept.size} of {t.size} pulses left out: using the "
                   f"{kept.size} regular pulses from t={kept[0]:.4f} s to t={kept[-1]:.4f} s")
+
+
+def usable_pulses(x, fs: float, notes: list | None = None) -> np.ndarray:
+    """Pulse times (s) of tacho signal ``x``: :func:`tacho_pulses`, then, once there
+    are enough for two cycles, :func:`regular_pulses` (a dropout or glitch costs the
+    cycles around it, not the recording); its note, if any, is appended to ``notes``."""
+    pulses = tacho_pulses(x, fs)
+    if pulses.size >= 5:
+        pulses, note = regular_pulses(pulses)
+        if note and notes is not None:
+            notes.append(note)
+    return pulses
 
 
 def speed_from_pulses(times_s, pulses_per_rev: int = 1):
