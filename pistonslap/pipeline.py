@@ -45,7 +45,7 @@ KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
 PIPELINE_SCHEMA = 4
 #: what the report holds; a new value rebuilds reports (not the simulations or the model)
-REPORT_VERSION = 2    # 2: per-case notes on the recording's level
+REPORT_VERSION = 3    # 2: per-case notes on the recording's level; 3: and on its operating point
 MARKER = "run.json"
 
 
@@ -728,10 +728,10 @@ def diagnose_rows(pipe, rows) -> list[dict]:
     Each result: the ``pistonslap diagnose`` fields plus the ungated stage
     outputs (``stage_cylinder``, ``stage_severity``, ``stage_clearance_ratio``)
     for the report's case-by-case figures, and ``notes``: what ``diagnose``
-    would say on stderr about the recording's level
-    (:func:`pistonslap.classifiers.cli.level_note`).
+    would say on stderr about the model against the recording (its operating
+    point and level: :func:`pistonslap.classifiers.cli.model_notes`).
     """
-    from .classifiers.cli import level_note
+    from .classifiers.cli import model_notes
     out = []
     for r in rows:
         a, p = r["amplitude"][None, :], r["phase_deg"][None, :]
@@ -741,7 +741,7 @@ def diagnose_rows(pipe, rows) -> list[dict]:
         out.append({"recording": r["file"], "case_id": r["case_id"], "speed_rpm": s, "load_Nm": q, **d,
                     "stage_cylinder": int(st["cylinder"][0]), "stage_severity": float(st["severity"][0]),
                     "stage_clearance_ratio": float(st["clearance_ratio"][0]),
-                    "notes": [n for n in (level_note(pipe, a, s, q),) if n]})
+                    "notes": model_notes(pipe, a, s, q, d)})
     return out
 
 

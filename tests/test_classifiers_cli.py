@@ -84,8 +84,8 @@ def test_diagnose_prints_one_json_object_per_recording(model_dir, tmp_path, caps
     assert normal["cylinder"] is None and normal["severity"] is None
     assert normal["clearance_ratio"] is None
     assert not any("truth" in name for name in opened)
-    # 2000 rpm is rated by the 1500 rpm model, and the command says so
-    assert "nearest trained speed" in captured.err and "1500 rpm model" in captured.err
+    # 2000 rpm lies between the trained 1500 and 3000: both rate it, and the command says so
+    assert "0.67 x the 1500 rpm model + 0.33 x the 3000 rpm model" in captured.err
 
 
 def test_diagnose_errors_are_one_line_exit_2(model_dir, tmp_path, capsys):

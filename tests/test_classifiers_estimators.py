@@ -192,13 +192,22 @@ def test_severity_amplitude_power_linearises_squared_envelope_features(train):
                                             speed_rpm=2000, load_Nm=80)
 
 
-def test_severity_divides_by_load_and_picks_nearest_speed(rater, train):
+def test_severity_divides_by_load_and_blends_the_speeds_around(rater, train):
     x = train.amplitudes[:4, AMP]
     cyl = np.full(4, 2)
     base = rater.predict(x, speed_rpm=2000, load_Nm=80, cylinder=cyl)
     np.testing.assert_array_equal(rater.predict(2 * x, speed_rpm=2000, load_Nm=160, cylinder=cyl),
                                   base)
-    np.testing.assert_array_equal(rater.predict(x, speed_rpm=2240, load_Nm=80, cylinder=cyl), base)
+    at3000 = rater.predict(x, speed_rpm=3000, load_Nm=80, cylinder=cyl)
+    assert np.all(np.abs(at3000 - base) > 1e-6)  # else the blend below proves nothing
+    # between two trained speeds: linear in speed between their models' outputs
+    np.testing.assert_allclose(rater.predict(x, speed_rpm=2240, load_Nm=80, cylinder=cyl),
+                               0.76 * base + 0.24 * at3000, rtol=1e-12)
+    # beyond the trained speeds: the edge model, no extrapolation
+    np.testing.assert_array_equal(rater.predict(x, speed_rpm=5000, load_Nm=80, cylinder=cyl), at3000)
+    w = rater.speed_weights([2240, 2000.3], [2, 2])
+    assert [(k, round(v, 12)) for k, v in w[0]] == [((2000.0, 2), 0.76), ((3000.0, 2), 0.24)]
+    assert w[1] == [((2000.0, 2), 1.0)]  # within 0.5 rpm of a trained speed: that one
     assert rater.model_speed_rpm([1600, 2240, 2600, 5000]).tolist() == [1500, 2000, 3000, 3000]
     assert len(rater.groups_) == 12  # 3 speeds x 4 cylinders
 

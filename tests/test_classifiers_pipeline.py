@@ -265,3 +265,14 @@ def test_level_range_tells_recordings_unlike_the_training_rows(pipe, train, test
     (tmp_path / "m" / "model.json").write_text(json.dumps(meta))
     old = DiagnosisPipeline.load(tmp_path / "m")
     assert not hasattr(old, "level_range_") and level_note(old, row[0] / 1e3, *row[1:]) is None
+
+
+def test_range_note_tells_untrained_operating_points(pipe):
+    from pistonslap.classifiers.cli import range_note
+    pts = pipe.baseline_points_
+    s, q = float(pts[0, 0]), float(pts[0, 1])
+    assert range_note(pipe, s, q) is None
+    between = range_note(pipe, 0.5 * (pts[:, 0].min() + pts[:, 0].max()) + 7.0, q)
+    assert between is not None and "was not trained on" in between and "interpolated" in between
+    far = range_note(pipe, 2.0 * pts[:, 0].max(), 3.0 * pts[:, 1].max())
+    assert "outside the trained range" in far and "speed_rpm and load_Nm" in far

@@ -8,7 +8,8 @@ from sklearn.base import clone
 
 from pistonslap.classifiers import (DiagnosisPipeline, ModelError, envelope_rms, reference_gain,
                                     severity_from_clearance_ratio)
-from pistonslap.classifiers.diagnosis import excess_phases, nearest_point, normal_baseline
+from pistonslap.classifiers.diagnosis import excess_phases, normal_baseline
+from pistonslap.classifiers.points import point_weights
 from pistonslap.classifiers.synthetic import make_cases, make_grid
 from pistonslap.signal import two_cycle_harmonics
 
@@ -71,7 +72,9 @@ def test_normal_baseline_and_excess_phases():
     pts, B = normal_baseline(A, P, [2000.0, 2000.4, 3000.0], [80.0, 80.0, 80.0])
     np.testing.assert_allclose(pts, [[2000, 80], [3000, 80]])
     np.testing.assert_allclose(B[0], [3.0, 1j], atol=1e-12)
-    assert nearest_point(pts, [1500, 2600, 9000], [0, 80, 80]).tolist() == [0, 1, 1]
+    # at or beyond the edge speeds: that point alone; between them: linear in speed
+    np.testing.assert_allclose(point_weights(pts, [1500, 2600, 9000], [0, 80, 80]),
+                               [[1, 0], [0.4, 0.6], [0, 1]])
     # a row equal to 2 x the baseline at 3000 rpm: excess = baseline, same phase;
     # a row with only the baseline plus a small opposite part: phase flips
     ex = excess_phases([[2.0, 2.0], [0.5, 1.0]], [[180.0, 0.0], [180.0, 0.0]], [3000.0] * 2,
@@ -183,8 +186,14 @@ def test_amplitude_reference_reads_log_ratio_to_the_normal_engine(train, tmp_pat
     A = np.array([[2.0, 1.0], [4.0, 3.0], [1.0, 5.0]])
     pts, M = normal_amplitudes(A, [2000.0, 2000.4, 3000.0], [80.0, 80.0, 80.0])
     np.testing.assert_allclose(M, [[3.0, 2.0], [1.0, 5.0]])
-    X = excess_log_amplitudes([[30.0, 2.0], [1.0, 50.0]], [2100.0, 2900.0], [80.0, 80.0], pts, M, gain=1.0)
+    X = excess_log_amplitudes([[30.0, 2.0], [1.0, 50.0]], [2000.0, 3000.0], [80.0, 80.0], pts, M, gain=1.0)
     np.testing.assert_allclose(X, [[1.0, 0.0], [0.0, 1.0]], atol=1e-12)
+    # between the points the baseline is their geometric blend (at 2500 rpm: sqrt(3 x 1), sqrt(2 x 5))
+    X = excess_log_amplitudes([[np.sqrt(3.0), np.sqrt(10.0)]], [2500.0], [80.0], pts, M)
+    np.testing.assert_allclose(X, [[0.0, 0.0]], atol=1e-12)
+    # beyond them the edge point
+    X = excess_log_amplitudes([[3.0, 2.0], [1.0, 5.0]], [1000.0, 4000.0], [200.0, 10.0], pts, M)
+    np.testing.assert_allclose(X, 0.0, atol=1e-12)
 
     normal = train.y_slap == 0
     data = (train.amplitudes[normal], train.phases_deg[normal], train.speed_rpm[normal], train.load_Nm[normal])
@@ -232,7 +241,7 @@ def test_reference_gains_make_a_differently_shaped_normal_engine_read_normal(tra
     rng = np.random.default_rng(4)
     n = base.n_harmonics_
     shape = np.exp(rng.normal(0.0, 0.7, n))                 # per-harmonic transfer difference
-    i = int(nearest_point(base.baseline_points_, 2000.0, 80.0)[0])
+    i = int(np.argmax(point_weights(base.baseline_points_, 2000.0, 80.0)[0]))
     normal_model = base.baseline_amplitude_[i]
     calib = np.vstack([normal_model / shape] * 2)            # the real engine's normal runs
     table, per = base.reference_gains_from(calib, [2000.0] * 2, [80.0] * 2)

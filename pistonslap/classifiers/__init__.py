@@ -17,7 +17,9 @@ Level referencing
     :func:`reference_gain` -- simulated over recorded normal level from
     normal calibration recordings (``DiagnosisPipeline(reference_gain=...)``);
     :func:`reference_harmonic_gains` -- the same per harmonic and operating
-    point (``DiagnosisPipeline(reference_gains=...)``).
+    point (``DiagnosisPipeline(reference_gains=...)``);
+    :mod:`.points` -- those tables (and the normal baseline) read between the
+    trained operating points: :func:`.points.point_weights`, :func:`.points.at_points`.
 Scores
     :func:`evaluate_stages` -- rates, confusion matrices, Eq. (6), the issue's
     targets (for reports; labels from evaluation bookkeeping only).

@@ -4,14 +4,54 @@ from __future__ import annotations
 import json
 import sys
 
+import numpy as np
+
 from ..config import PistonslapError
 
 
 def _speed_note(pipe, speed_rpm, cylinder):
-    used = float(pipe.rater_.model_speed_rpm(speed_rpm, cylinder)[0])
+    """How severity was rated at an untrained speed (blend or edge model), else None."""
+    row = pipe.rater_.speed_weights(speed_rpm, cylinder)[0]
+    if len(row) == 2:
+        (lo, _), w_lo = row[0]
+        (hi, _), w_hi = row[1]
+        return (f"severity rated at {speed_rpm:g} rpm, an untrained speed, as {w_lo:.2f} x the "
+                f"{lo:g} rpm model + {w_hi:.2f} x the {hi:g} rpm model")
+    (used, _), _ = row[0]
     if abs(used - speed_rpm) > 0.1 * used:
         return (f"severity rated with the {used:g} rpm model, the nearest trained speed to "
-                f"{speed_rpm:g} rpm")
+                f"{speed_rpm:g} rpm (no extrapolation beyond the trained speeds)")
+    return None
+
+
+def range_note(pipe, speed_rpm, load_Nm):
+    """A note when the operating point is not one the model trained on, else None.
+
+    Between the trained points the normal baseline and the reference gains
+    are interpolated (:mod:`.points`): the model's own normal engine at
+    1750/95, 2000/65, 2500/65 and 2500/80 rpm/N m read 0.05, 0.30, 0.17 and
+    0.24 decades rms off the interpolated baseline over MLP1's harmonics
+    (0.19, 0.29, 0.22, 0.21 from the nearest point), where a far-cylinder 3x
+    slap adds about 0.1. Outside their range the edge point is used.
+    """
+    if not hasattr(pipe, "baseline_points_"):
+        return None
+    from .points import outside_range, point_weights
+
+    bp = np.asarray(pipe.baseline_points_, dtype=float)
+    got = f"{speed_rpm:g} rpm, {load_Nm:g} N m"
+    have = f"{bp[:, 0].min():g}-{bp[:, 0].max():g} rpm, {bp[:, 1].min():g}-{bp[:, 1].max():g} N m"
+    out = outside_range(bp, speed_rpm, load_Nm)
+    if out:
+        return (f"operating point {got} is outside the trained range ({have}) in "
+                f"{' and '.join(out)}: the normal engine there is taken from the nearest edge, "
+                "so detection and rating are an extrapolation")
+    if point_weights(bp, speed_rpm, load_Nm).max() < 1.0:
+        return (f"operating point {got} was not trained on (trained: "
+                f"{', '.join(f'{s:g}/{q:g}' for s, q in bp)} rpm/N m): the normal engine there is "
+                "interpolated from its neighbours, which can be a few tenths of a decade off in "
+                "single harmonics: a p_slap that is not clearly 0 or 1 is uncertain here (the "
+                "report's rates hold at the trained points)")
     return None
 
 
@@ -71,15 +111,21 @@ def diagnose_file(pipe, path):
         d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
     except ValueError as e:  # e.g. load_Nm <= 0 in the file, or features unlike training
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
-    notes = list(feats.notes)
-    level = level_note(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm)
-    if level:
-        notes.append(level)
-    if d["slap"]:
-        note = _speed_note(pipe, rec.speed_rpm, d["cylinder"])
-        if note:
-            notes.append(note)
+    notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
     return {"recording": str(path), **d}, notes
+
+
+def model_notes(pipe, amplitudes, speed_rpm, load_Nm, diagnosis):
+    """What to tell the user about one diagnosis beside its answer: a list of str.
+
+    The operating point against the trained ones (:func:`range_note`), the
+    level against the training rows (:func:`level_note`) and, for a detected
+    slap, how its severity was rated at an untrained speed.
+    """
+    notes = [range_note(pipe, speed_rpm, load_Nm), level_note(pipe, amplitudes, speed_rpm, load_Nm)]
+    if diagnosis["slap"]:
+        notes.append(_speed_note(pipe, speed_rpm, diagnosis["cylinder"]))
+    return [n for n in notes if n]
 
 
 def rereference(pipe, paths):
@@ -106,7 +152,6 @@ def rereference(pipe, paths):
     ModelError
         No recording shares an operating point with the model's normal baseline.
     """
-    import numpy as np
 
     from ..recording import Recording
     from ..signal import envelope_features

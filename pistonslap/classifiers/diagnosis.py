@@ -40,6 +40,7 @@ from ..config import PistonslapError
 from .detection import DetectionMLP
 from .ensemble import DetectionEnsemble
 from .pnn import PNN
+from .points import at_points
 from .reference import check_reference_gains, reference_gain, reference_harmonic_gains
 from .severity import SeverityMLP, clearance_ratio_from_severity, envelope_rms
 
@@ -133,39 +134,29 @@ def normal_amplitudes(amplitudes, speed_rpm, load_Nm):
 
 
 def excess_log_amplitudes(amplitudes, speed_rpm, load_Nm, points, mean_amplitude, gain=1.0):
-    """log10 of ``gain * A`` over the normal engine's mean amplitudes at the nearest point.
+    """log10 of ``gain * A`` over the normal engine's mean amplitudes at the row's operating point.
 
     0 = as loud as the normal engine in that harmonic; the same for every
     operating point, where raw amplitudes span decades with speed and load.
+    Between the tabulated ``points`` the mean amplitudes are interpolated
+    geometrically (:func:`.points.at_points`); outside them the edge is used.
 
     Returns
     -------
     ndarray, shape (n, n_harmonics)
     """
     A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
-    ref = np.asarray(mean_amplitude, dtype=float)[nearest_point(points, speed_rpm, load_Nm)]
+    ref = at_points(np.asarray(mean_amplitude, dtype=float), points, speed_rpm, load_Nm,
+                    geometric=True)
     tiny = np.finfo(float).tiny
     return np.log10(np.maximum(np.asarray(gain, dtype=float) * A, tiny) / np.maximum(ref, tiny))
 
 
-def nearest_point(points, speed_rpm, load_Nm):
-    """Index of the nearest ``points`` row per query: nearest speed first, then nearest load.
-
-    Returns
-    -------
-    ndarray of int, shape (n,)
-    """
-    bp = np.asarray(points, dtype=float)
-    s = np.atleast_1d(np.asarray(speed_rpm, dtype=float))
-    q = np.atleast_1d(np.asarray(load_Nm, dtype=float))
-    ds = np.abs(s[:, None] - bp[None, :, 0])
-    near = ds <= ds.min(axis=1, keepdims=True) + 1e-9
-    dq = np.where(near, np.abs(q[:, None] - bp[None, :, 1]), np.inf)
-    return np.argmin(dq, axis=1)
-
-
 def excess_phases(amplitudes, phases_deg, speed_rpm, load_Nm, points, baseline, gain=1.0):
-    """Phases (deg) of ``gain * A exp(i phi)`` minus the nearest normal baseline.
+    """Phases (deg) of ``gain * A exp(i phi)`` minus the normal baseline at the row's operating point.
+
+    Between the tabulated ``points`` the complex baseline is interpolated
+    linearly (:func:`.points.at_points`); outside them the edge is used.
 
     Parameters
     ----------
@@ -182,7 +173,7 @@ def excess_phases(amplitudes, phases_deg, speed_rpm, load_Nm, points, baseline, 
     """
     A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
     C = gain * A * np.exp(1j * np.deg2rad(np.atleast_2d(np.asarray(phases_deg, dtype=float))))
-    return np.angle(C - baseline[nearest_point(points, speed_rpm, load_Nm)], deg=True)
+    return np.angle(C - at_points(baseline, points, speed_rpm, load_Nm), deg=True)
 
 class DiagnosisPipeline(BaseEstimator):
     """Detect, then locate, then rate piston slap from envelope harmonics.
@@ -218,7 +209,8 @@ class DiagnosisPipeline(BaseEstimator):
         What the detector reads. ``"none"`` (the seed): the amplitudes of
         ``amplitude_harmonics`` (times ``reference_gain``). ``"normal"``:
         their log10 ratio to the normal engine's mean amplitudes at the
-        nearest trained operating point (:func:`excess_log_amplitudes`; the
+        row's operating point, interpolated between the trained ones
+        (:func:`excess_log_amplitudes`; the
         training's normal rows, ``baseline_rows`` of :meth:`fit`), so "louder
         than normal here" reads the same at every speed and load. On the
         paper study it halved the detector's simulation-only cross-validated
@@ -228,7 +220,7 @@ class DiagnosisPipeline(BaseEstimator):
         recording's harmonics. ``"normal"``: their excess over the normal
         engine, ``reference_gain * A exp(i phi) - B``, where ``B`` is the mean
         complex harmonics of the training's normal rows (``baseline_rows`` of
-        :meth:`fit`) at the nearest trained operating point. The normal
+        :meth:`fit`) at the row's operating point (interpolated). The normal
         engine's own events (combustion, normal-clearance slap, strongest in
         the cylinder nearest the sensor) otherwise set the phases of a weak
         slap in a far cylinder; the excess is what the slap adds.
@@ -255,8 +247,9 @@ class DiagnosisPipeline(BaseEstimator):
         ``{"points": [[speed_rpm, load_Nm], ...], "gains": [[g_1, ..., g_n], ...]}``
         (:func:`pistonslap.classifiers.reference_harmonic_gains`, from normal
         calibration recordings at those points). Each row is multiplied
-        harmonic by harmonic by the gains of the nearest point (nearest speed,
-        then load) wherever ``reference_gain`` would multiply it; when set, it
+        harmonic by harmonic by the gains at its operating point (interpolated
+        geometrically between the points, the edge outside them,
+        :func:`.points.at_points`) wherever ``reference_gain`` would multiply it; when set, it
         replaces ``reference_gain``. MLP2 stays unreferenced, as above.
     threshold : float, default=0.5
         Slap when the detector output ``p_slap >= threshold``.
@@ -326,7 +319,7 @@ class DiagnosisPipeline(BaseEstimator):
         n = A.shape[0]
         s = np.broadcast_to(np.asarray(speed, dtype=float), (n,))
         q = np.broadcast_to(np.asarray(load, dtype=float), (n,))
-        return G[nearest_point(P, s, q)]
+        return at_points(G, P, s, q, geometric=True)
 
     def _detector_inputs(self, A, speed, load, gain):
         """MLP1 inputs of full amplitude rows ``A`` (n, n_harmonics)."""
@@ -482,7 +475,7 @@ class DiagnosisPipeline(BaseEstimator):
     def level_excess(self, amplitudes, speed_rpm, load_Nm, gain=None):
         """Overall level of rows against the normal engine: median over harmonics of log10 excess.
 
-        0 = as loud as the model's normal engine at the nearest operating point;
+        0 = as loud as the model's normal engine at that operating point;
         -1 = ten times quieter in most harmonics. Compared with ``level_range_``
         (the training rows' span) it tells a recording the model has never seen
         the like of: a channel in g labelled m/s^2 reads about -2 (the squared
@@ -637,7 +630,8 @@ class DiagnosisPipeline(BaseEstimator):
         -------
         dict of ndarray, each shape (n,)
             ``p_slap``, ``slap`` (bool), ``cylinder`` (int), ``severity``,
-            ``clearance_ratio``, ``severity_model_rpm`` (trained speed used).
+            ``clearance_ratio``, ``severity_model_rpm`` (the nearest trained speed; between
+            two trained speeds both models are blended, see :meth:`SeverityMLP.speed_weights`).
         """
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)

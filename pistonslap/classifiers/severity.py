@@ -18,6 +18,7 @@ from sklearn.neural_network import MLPRegressor
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ._layers import hidden_tuple, one_blas_thread, minmax_apply, minmax_fit, mlp_forward
+from .points import SPEED_TOL_RPM, bracket
 
 #: Clearance ratio (clearance / normal clearance) per unit of severity.
 SEVERITY_TO_CLEARANCE = 6.0
@@ -99,10 +100,12 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
     ``activation="logistic"``), so outputs extrapolate beyond the trained
     severities.
 
-    At prediction, each row uses the model of the **nearest trained speed**
-    (absolute rpm difference; see :meth:`model_speed_rpm`). A recording at a
-    speed far from every trained speed is still rated, by the nearest model;
-    callers that care should compare ``model_speed_rpm`` with the speed.
+    At prediction, a row at a trained speed uses that speed's model; a row
+    between two trained speeds gets the blend of their two outputs, linear in
+    speed (see :meth:`speed_weights`: at 2500 rpm half the 2000 rpm and half
+    the 3000 rpm model); beyond the trained speeds, the edge model's. Callers
+    that care whether a speed was trained should compare
+    :meth:`model_speed_rpm` (the nearest trained speed) with it.
 
     Parameters
     ----------
@@ -250,6 +253,46 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
             out[cyl == c] = self._nearest(speeds, s[cyl == c])
         return out
 
+    def speed_weights(self, speed_rpm, cylinder=None):
+        """Which trained models rate each row and with what weight.
+
+        Linear in speed between the two trained speeds around the row (among
+        the models of its cylinder with ``by_cylinder``), the edge speed's
+        model alone outside them, that speed's alone within 0.5 rpm of one.
+
+        Parameters
+        ----------
+        speed_rpm : float or array-like, shape (n,)
+        cylinder : int or array-like, shape (n,), optional
+
+        Returns
+        -------
+        list of list of ((speed_rpm, cylinder), weight)
+            Per row; the weights sum to 1.
+        """
+        check_is_fitted(self, "models_")
+        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float)).ravel()
+        if cylinder is None or not self.by_cylinder:
+            cyl = np.zeros(s.size, dtype=int)
+            speeds_of = {0: np.array(sorted({g[0] for g in self.groups_}))}
+        else:
+            cyl = _per_row("cylinder", cylinder, s.size).astype(int)
+            speeds_of = {}
+            for c in np.unique(cyl).tolist():
+                sp = np.array(sorted(g[0] for g in self.groups_ if g[1] == c))
+                if sp.size == 0:
+                    raise ValueError(f"cylinder: got {c}; allowed: one of the trained cylinders "
+                                     f"{sorted({g[1] for g in self.groups_})}")
+                speeds_of[c] = sp
+        out = []
+        for si, ci in zip(s.tolist(), cyl.tolist()):
+            key = ci if self.by_cylinder and cylinder is not None else 0
+            sp = speeds_of[key]
+            group_cyl = ci if self.by_cylinder else 0
+            out.append([((float(sp[j]), int(group_cyl)), w)
+                        for j, w in bracket(sp, si, SPEED_TOL_RPM)])
+        return out
+
     def output_span(self):
         """Bound on how far each model's output can move over its scaled inputs, per group.
 
@@ -278,17 +321,12 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         """Whether the model that rates each row can tell severities apart, shape (n,) bool.
 
         False where that model's :meth:`output_span` is below ``min_span``
-        (seed scale; default 0.01, i.e. 0.06 of a clearance ratio).
+        (seed scale; default 0.01, i.e. 0.06 of a clearance ratio); between
+        trained speeds, where either model blended in is.
         """
-        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float)).ravel()
-        if self.by_cylinder and cylinder is not None:
-            cyl = _per_row("cylinder", cylinder, s.size).astype(int)
-            model_speed = self.model_speed_rpm(s, cyl)
-        else:
-            cyl, model_speed = np.zeros(s.size, dtype=int), self.model_speed_rpm(s)
         span = self.output_span()
-        return np.array([span.get((ms, c), np.inf) >= min_span
-                         for ms, c in zip(model_speed.tolist(), cyl.tolist())], dtype=bool)
+        return np.array([all(span.get(key, np.inf) >= min_span for key, _ in row)
+                         for row in self.speed_weights(speed_rpm, cylinder)], dtype=bool)
 
     def predict(self, X, *, speed_rpm, load_Nm, cylinder=None):
         """Severity on the seed's scale.
@@ -299,7 +337,7 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         speed_rpm, load_Nm : float or array-like, shape (n_samples,)
         cylinder : array-like of int, shape (n_samples,), optional
             Required when ``by_cylinder``; must be a trained cylinder (its
-            nearest trained speed is used, see :meth:`model_speed_rpm`).
+            models are blended by speed, see :meth:`speed_weights`).
 
         Returns
         -------
@@ -316,18 +354,20 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
             cyl = _per_row("cylinder", cylinder, n).astype(int)
         else:
             cyl = np.zeros(n, dtype=int)
-        model_speed = self.model_speed_rpm(speed, cyl) if n else speed
         Xl = self._load_scaled(X, load)
-        out = np.full(n, np.nan)
+        out = np.zeros(n)
         index = {g: i for i, g in enumerate(self.groups_)}
-        for key in set(zip(model_speed.tolist(), cyl.tolist())):
-            if key not in index:
-                raise ValueError(f"cylinder: got {key[1]}; allowed: one of the trained cylinders "
-                                 f"{sorted({g[1] for g in self.groups_})}")
+        uses = {}  # model -> (rows, weights)
+        for r, row in enumerate(self.speed_weights(speed, cyl if self.by_cylinder else None) if n else []):
+            for key, w in row:
+                uses.setdefault(key, ([], []))
+                uses[key][0].append(r)
+                uses[key][1].append(w)
+        for key in sorted(uses):
             m = self.models_[index[key]]
-            rows = (model_speed == key[0]) & (cyl == key[1])
+            rows, w = np.array(uses[key][0]), np.array(uses[key][1])
             Z = minmax_apply(Xl[rows], m["center"], m["half_range"])
-            out[rows] = mlp_forward(Z, m["coefs"], m["intercepts"], output="identity")[:, 0]
+            out[rows] += w * mlp_forward(Z, m["coefs"], m["intercepts"], output="identity")[:, 0]
         return out
 
     def score(self, X, y, *, speed_rpm, load_Nm, cylinder=None, sample_weight=None):
