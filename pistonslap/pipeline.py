@@ -120,8 +120,8 @@ class RunConfig:
     #: calibration points whose recordings the model update (``model_update="explain"``)
     #: explains (one recording each); the others are not needed to find model physics
     update_points: tuple = ((1500.0, 80.0), (2000.0, 80.0), (3000.0, 80.0))
-    #: what MLP1 reads: log amplitudes relative to the simulated normal engine at the nearest
-    #: operating point ("normal"; chosen by the simulation-only CV of the paper study:
+    #: what MLP1 reads: log amplitudes relative to the simulated normal engine at the row's
+    #: operating point (interpolated between trained ones) ("normal"; chosen by the simulation-only CV of the paper study:
     #: Eq. (6) 0.10 against 0.23) or the amplitudes as they are ("none", the seed)
     amplitude_reference: str = "normal"
     #: what the PNN reads: phases of the harmonics' excess over the simulated normal

@@ -3,8 +3,9 @@
 The normal engine's baseline and the reference gains are tabulated at the
 operating points the model was trained on (the seed's 3 x 3 grid). A
 recording between them reads a blend of its neighbours rather than the
-nearest one: the normal envelope grows by a decade from 1500 to 3000 rpm, so
-at 2500 rpm either neighbour alone reads a normal engine as several times
+nearest one: the default model's normal envelope harmonics at 80 N m differ
+between 2000 and 3000 rpm by a median factor 1.5, up to 4.4 in single
+harmonics, so at 2500 rpm either neighbour alone reads a normal engine as
 louder or quieter than normal. Outside the tabulated range the edge is used
 (no extrapolation).
 """
