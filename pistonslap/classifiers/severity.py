@@ -272,26 +272,17 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         """
         check_is_fitted(self, "models_")
         s = np.atleast_1d(np.asarray(speed_rpm, dtype=float)).ravel()
-        if cylinder is None or not self.by_cylinder:
-            cyl = np.zeros(s.size, dtype=int)
-            speeds_of = {0: np.array(sorted({g[0] for g in self.groups_}))}
-        else:
-            cyl = _per_row("cylinder", cylinder, s.size).astype(int)
-            speeds_of = {}
-            for c in np.unique(cyl).tolist():
-                sp = np.array(sorted(g[0] for g in self.groups_ if g[1] == c))
-                if sp.size == 0:
-                    raise ValueError(f"cylinder: got {c}; allowed: one of the trained cylinders "
-                                     f"{sorted({g[1] for g in self.groups_})}")
-                speeds_of[c] = sp
-        out = []
-        for si, ci in zip(s.tolist(), cyl.tolist()):
-            key = ci if self.by_cylinder and cylinder is not None else 0
-            sp = speeds_of[key]
-            group_cyl = ci if self.by_cylinder else 0
-            out.append([((float(sp[j]), int(group_cyl)), w)
-                        for j, w in bracket(sp, si, SPEED_TOL_RPM)])
-        return out
+        by_cyl = self.by_cylinder and cylinder is not None
+        cyl = _per_row("cylinder", cylinder, s.size).astype(int) if by_cyl else np.zeros(s.size, dtype=int)
+        speeds_of = {}
+        for c in np.unique(cyl).tolist():
+            sp = np.unique([g[0] for g in self.groups_ if not by_cyl or g[1] == c])
+            if sp.size == 0:
+                raise ValueError(f"cylinder: got {c}; allowed: one of the trained cylinders "
+                                 f"{sorted({g[1] for g in self.groups_})}")
+            speeds_of[c] = sp
+        return [[((float(speeds_of[c][j]), c), w) for j, w in bracket(speeds_of[c], si, SPEED_TOL_RPM)]
+                for si, c in zip(s.tolist(), cyl.tolist())]
 
     def output_span(self):
         """Bound on how far each model's output can move over its scaled inputs, per group.
@@ -360,9 +351,9 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         uses = {}  # model -> (rows, weights)
         for r, row in enumerate(self.speed_weights(speed, cyl if self.by_cylinder else None) if n else []):
             for key, w in row:
-                uses.setdefault(key, ([], []))
-                uses[key][0].append(r)
-                uses[key][1].append(w)
+                rows, ws = uses.setdefault(key, ([], []))
+                rows.append(r)
+                ws.append(w)
         for key in sorted(uses):
             m = self.models_[index[key]]
             rows, w = np.array(uses[key][0]), np.array(uses[key][1])
