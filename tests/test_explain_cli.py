@@ -54,3 +54,17 @@ def test_one_recorded_cycle_is_refused(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "1 complete engine cycle" in err[0] and ">= 2" in err[0]
+
+
+def test_model_block_defaults_to_the_main_jobs():
+    # the speed figures are measured on it; the block defaults' block is ~5x slower per run
+    import argparse
+
+    from pistonslap.explain.cli import register
+    from pistonslap.fe_block.config import load_block_config
+    from pistonslap.pipeline import RunConfig
+    sub = argparse.ArgumentParser().add_subparsers()
+    register(sub)
+    args = sub.choices["explain"].parse_args(["--engine", "toyota_3sfe", "--out", "o", "x.h5"])
+    assert args.block == RunConfig().block == "3sfe_sweep"
+    assert load_block_config(args.block).name == "3sfe_sweep"

@@ -17,7 +17,7 @@ from pistonslap.engine_model import default_engine          # noqa: E402
 from pistonslap.explain.library import library_by_name      # noqa: E402
 from pistonslap.explain.pipeline import ExplainSettings, explain   # noqa: E402
 from pistonslap.explain.selector import SelectorSettings    # noqa: E402
-from pistonslap.explain.simulator import SimJob, SimSettings, Simulator, job_key   # noqa: E402
+from pistonslap.explain.simulator import _BLOCKS, SimJob, SimSettings, Simulator, job_key   # noqa: E402
 from pistonslap.recording import Channel, Recording         # noqa: E402
 
 SPEED, LOAD, FS = 2000.0, 80.0, 25600.0
@@ -249,3 +249,23 @@ def test_a_shorter_run_is_the_start_of_a_longer_one(env, tmp_path):
         np.testing.assert_allclose(got[name].data, real[name].data, rtol=0, atol=1e-9 * np.abs(real[name].data).max())
     varied = eng.with_overrides({"combustion.cov_peak_pressure": 0.02})
     assert not derived.derive_prefix(SimJob(varied, SPEED, LOAD, 2, 0), SimJob(varied, SPEED, LOAD, 1, 0))
+
+
+def test_worker_processes_give_the_in_process_runs(env, tmp_path):
+    # the pool path (the CLI's: the block named by a file): the block is made ready before
+    # the workers start, and two processes return what one process simulates, in job order
+    import yaml
+
+    from pistonslap.fe_block.config import block_config_mapping
+    path = tmp_path / "block.yaml"
+    path.write_text(yaml.safe_dump(block_config_mapping(_coarse_block_config()), sort_keys=False))
+    st = SimSettings(cycles=1, block=str(path), step_s=STEP_S)
+    eng = env["engine"]
+    jobs = [SimJob(eng, SPEED, LOAD, 1, 0), SimJob(eng, 3000.0, LOAD, 1, 0)]
+    with Simulator(st, workers=2) as pool:
+        got = pool.run(jobs)
+        assert pool.n_run == 2
+    assert any(k[0] == str(path) for k in _BLOCKS)      # built here, not only in the workers
+    one = Simulator(st, workers=1).run(jobs[1:])[0]
+    assert got[1].speed_rpm == 3000.0 and got[0].speed_rpm == SPEED
+    np.testing.assert_array_equal(got[1]["accel"].data, one["accel"].data)

@@ -4,6 +4,12 @@ from __future__ import annotations
 import sys
 import time
 
+from ..pipeline import RunConfig
+
+#: the model's flexible block unless --block says otherwise: the main job's (its
+#: training study and virtual rig are simulated on it, and explain's speed is measured on it)
+DEFAULT_BLOCK = RunConfig.block
+
 
 def register(subparsers):
     p = subparsers.add_parser(
@@ -14,9 +20,10 @@ def register(subparsers):
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings, one per operating point")
     p.add_argument("--engine", required=True, help="engine YAML (or a bundled name)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--block", default="default",
+    p.add_argument("--block", default=DEFAULT_BLOCK,
                    help="block YAML or bundled name of the flexible block the model uses "
-                        "(default: 'default', the block of the block defaults)")
+                        f"(default: {DEFAULT_BLOCK!r}, the main job's; 'default' = the block of "
+                        "the block defaults, a finer and much slower model)")
     p.add_argument("--library", default=None,
                    help="comma-separated candidate names (default: the whole library)")
     p.add_argument("--fit-ops", type=int, default=None,

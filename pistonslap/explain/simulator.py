@@ -349,6 +349,11 @@ class Simulator:
                     for _, j in items]
             if self.workers > 1 and len(items) > 1:
                 if self._pool is None:
+                    # build (or load) the block here once: forked workers inherit it, where
+                    # each would otherwise build it on a cold cache at the same time
+                    blk = _block(st.block, items[0][1].engine)
+                    if blk is not None:
+                        blk.reduced()
                     self._pool = ProcessPoolExecutor(max_workers=self.workers)
                 # longest first (a run costs ~ its simulated time, cycles / speed): the pool's
                 # last job is then a short one, and the batch ends sooner; results keep job order
