@@ -275,6 +275,18 @@ def training_cases(cfg: RunConfig, block_path: str):
     return st, expand_study(st)
 
 
+def resolve_study(ref: str) -> str:
+    """A study YAML path for ``ref`` (a path or a bundled study name), checked to load."""
+    from .cases.study import load_study
+    p = Path(ref)
+    ref = str(p.resolve()) if p.suffix else ref
+    try:
+        load_study(ref)
+    except (OSError, ValueError) as e:
+        raise ConfigError("--study", ref, f"a study YAML file or a bundled study name ({e})") from None
+    return ref
+
+
 def resolve_engine(ref: str) -> str:
     """An engine YAML path for ``ref`` (a path or a bundled engine name), checked to load."""
     from .engine_model import load_engine
@@ -934,6 +946,8 @@ def _run(args) -> int:
         over["block"] = args.block
     if args.engine is not None:
         over["engine"] = args.engine
+    if args.study is not None:
+        over["study"] = resolve_study(args.study)
     if args.update_model:
         over["model_update"] = "explain"
     if args.variation is not None:
@@ -969,6 +983,10 @@ def register(subparsers) -> None:
                    help="MLP1 members, each on its own variation draw and GA selection, outputs "
                         "averaged (default 10; 1 = the seed's single MLP1)")
     p.add_argument("--block", help="block YAML path or bundled name (default: 3sfe_sweep)")
+    p.add_argument("--study", metavar="STUDY",
+                   help="training study YAML path or bundled name (default: paper, the seed's nine "
+                        "operating points); e.g. one with the speeds and loads the engine to be "
+                        "diagnosed runs at")
     p.add_argument("--engine", help="engine YAML the training study simulates (e.g. the "
                                     "updated_engine.yaml of `pistonslap explain`; default: the study's)")
     p.add_argument("--update-model", action="store_true",

@@ -312,6 +312,32 @@ def test_run_cli_rejects_a_missing_engine(tmp_path, capsys):
     assert not (tmp_path / "w" / "train_cases").exists()
 
 
+def test_study_option_trains_on_its_operating_points_not_the_rigs(tmp_path, capsys):
+    import yaml
+
+    from pistonslap.cases.study import study_file
+    from pistonslap.pipeline import calibration_cases, resolve_block, resolve_study, rig_cases, training_cases
+    d = yaml.safe_load(study_file("paper").read_text())
+    d["name"] = "paper_2500"
+    d["operating_points"]["speeds_rpm"] = [1500, 2000, 2500, 3000]
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(d))
+    block = resolve_block("3sfe_sweep", tmp_path)
+    base = RunConfig.quick()
+    more = RunConfig.quick(study=resolve_study(str(tmp_path / "s.yaml")))
+    _, t0 = training_cases(base, block)
+    _, t1 = training_cases(more, block)
+    assert {c.content["speed_rpm"] for c in t1} == {1500.0, 2000.0, 2500.0, 3000.0}
+    # the paper study's cases are among them (same content, same id: a cache is reused)
+    assert {c.case_id for c in t0} <= {c.case_id for c in t1}
+    assert [c.case_id for c in rig_cases(base, block)] == [c.case_id for c in rig_cases(more, block)]
+    assert ([c.case_id for c in calibration_cases(base, block)]
+            == [c.case_id for c in calibration_cases(more, block)])
+    assert main(["run", "--work", str(tmp_path / "w"), "--study", str(tmp_path / "none.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert "--study" in err and "none.yaml" in err and "Traceback" not in err
+    assert not (tmp_path / "w").exists()
+
+
 def test_model_update_trains_on_the_engine_it_returns(tmp_path, monkeypatch):
     # the explain step itself runs Exudyn (tests/test_explain_*.py); here: its wiring into the job
     import dataclasses
