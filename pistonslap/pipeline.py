@@ -45,7 +45,7 @@ KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
 PIPELINE_SCHEMA = 4
 #: what the report holds; a new value rebuilds reports (not the simulations or the model)
-REPORT_VERSION = 3    # 2: per-case notes on the recording's level; 3: and on its operating point
+REPORT_VERSION = 4    # 2: per-case notes on the level; 3: on the operating point; 4: interpolation wording
 MARKER = "run.json"
 
 
@@ -686,8 +686,8 @@ def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: 
         table, gain_points = pipe.reference_gains_from(ca, cs, cq)
     if table is not None:
         _say(f"level reference: recordings x per-harmonic gains for MLP1 and the PNN (simulated / "
-             f"calibration normal amplitude at {len(gain_points)} operating point(s), the nearest one "
-             "per recording)")
+             f"calibration normal amplitude at {len(gain_points)} operating point(s); between them "
+             "interpolated)")
     else:
         _say(f"level reference: recordings x {gain:.3g} for MLP1 and the PNN (simulated / calibration "
              f"normal level at {len(gain_points)} operating point(s))" if cfg.level_reference != "none"

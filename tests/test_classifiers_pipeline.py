@@ -1,4 +1,5 @@
 """Three-stage DiagnosisPipeline, its saved form, and the seed's training design."""
+import copy
 import json
 
 import numpy as np
@@ -267,12 +268,19 @@ def test_level_range_tells_recordings_unlike_the_training_rows(pipe, train, test
     assert not hasattr(old, "level_range_") and level_note(old, row[0] / 1e3, *row[1:]) is None
 
 
-def test_range_note_tells_untrained_operating_points(pipe):
+def test_range_note_tells_untrained_or_uncalibrated_operating_points(pipe):
     from pistonslap.classifiers.cli import range_note
     pts = pipe.baseline_points_
     s, q = float(pts[0, 0]), float(pts[0, 1])
     assert range_note(pipe, s, q) is None
     between = range_note(pipe, 0.5 * (pts[:, 0].min() + pts[:, 0].max()) + 7.0, q)
-    assert between is not None and "was not trained on" in between and "interpolated" in between
+    assert between is not None and "was not trained there" in between and "no calibration" not in between
     far = range_note(pipe, 2.0 * pts[:, 0].max(), 3.0 * pts[:, 1].max())
     assert "outside the trained range" in far and "speed_rpm and load_Nm" in far
+    # trained at every point, reference gains measured at the first only
+    ref = copy.deepcopy(pipe).set_params(reference_gains={"points": [[s, q]],
+                                                          "gains": [[1.0] * pipe.n_harmonics_]})
+    assert range_note(ref, s, q) is None
+    other = range_note(ref, float(pts[-1, 0]), float(pts[-1, 1]))
+    assert "no calibration recording was there" in other and "not trained" not in other
+    assert "--calibration" in other and "--study" in other

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from pistonslap.classifiers.points import at_points, outside_range, point_weights
+from pistonslap.classifiers.points import at_points, is_point, outside_range, point_weights
 
 GRID = np.array([[s, q] for s in (1500.0, 2000.0, 3000.0) for q in (50.0, 80.0, 110.0)])
 
@@ -47,3 +47,9 @@ def test_outside_range_names_the_fields():
     assert outside_range(GRID, 800.0, 65.0) == ["speed_rpm"]
     assert outside_range(GRID, 3500.0, 200.0) == ["speed_rpm", "load_Nm"]
     assert outside_range(GRID, 3000.4, 110.0) == []
+
+
+def test_is_point_is_not_fooled_by_clamping():
+    pts = np.array([[1500.0, 50.0], [1500.0, 110.0], [3000.0, 80.0]])
+    assert is_point(pts, 1500.3, 110.0) and not is_point(pts, 3000.0, 50.0)
+    assert point_weights(pts, 3000.0, 50.0).max() == 1.0   # clamped to (3000, 80) all the same

@@ -25,34 +25,48 @@ def _speed_note(pipe, speed_rpm, cylinder):
 
 
 def range_note(pipe, speed_rpm, load_Nm):
-    """A note when the operating point is not one the model trained on, else None.
+    """A note when the model or its reference was not made at the operating point, else None.
 
-    Between the trained points the normal baseline and the reference gains
-    are interpolated (:mod:`.points`): the model's own normal engine at
-    1750/95, 2000/65, 2500/65 and 2500/80 rpm/N m read 0.05, 0.30, 0.17 and
-    0.24 decades rms off the interpolated baseline over MLP1's harmonics
-    (0.19, 0.29, 0.22, 0.21 from the nearest point), where a far-cylinder 3x
-    slap adds about 0.1. Outside their range the edge point is used.
+    Between the trained points the normal baseline, and between the
+    calibrated points the reference gains, are interpolated
+    (:mod:`.points`): the model's own normal engine at 1750/95, 2000/65,
+    2500/65 and 2500/80 rpm/N m read 0.05, 0.30, 0.17 and 0.24 decades rms off
+    the interpolated baseline over MLP1's harmonics (0.19, 0.29, 0.22, 0.21
+    from the nearest point), where a far-cylinder 3x slap adds about 0.1.
+    Outside the trained range the edge point is used.
     """
     if not hasattr(pipe, "baseline_points_"):
         return None
-    from .points import outside_range, point_weights
+    from .points import is_point, outside_range
+    from .reference import check_reference_gains
+
+    def listed(pts):
+        return ", ".join(f"{s:g}/{q:g}" for s, q in pts) + " rpm/N m"
 
     bp = np.asarray(pipe.baseline_points_, dtype=float)
     got = f"{speed_rpm:g} rpm, {load_Nm:g} N m"
-    have = f"{bp[:, 0].min():g}-{bp[:, 0].max():g} rpm, {bp[:, 1].min():g}-{bp[:, 1].max():g} N m"
     out = outside_range(bp, speed_rpm, load_Nm)
     if out:
+        have = (f"{bp[:, 0].min():g}-{bp[:, 0].max():g} rpm, "
+                f"{bp[:, 1].min():g}-{bp[:, 1].max():g} N m")
         return (f"operating point {got} is outside the trained range ({have}) in "
                 f"{' and '.join(out)}: the normal engine there is taken from the nearest edge, "
                 "so detection and rating are an extrapolation")
-    if point_weights(bp, speed_rpm, load_Nm).max() < 1.0:
-        return (f"operating point {got} was not trained on (trained: "
-                f"{', '.join(f'{s:g}/{q:g}' for s, q in bp)} rpm/N m): the normal engine there is "
-                "interpolated from its neighbours, which can be a few tenths of a decade off in "
-                "single harmonics: a p_slap that is not clearly 0 or 1 is uncertain here (the "
-                "report's rates hold at the trained points)")
-    return None
+    missing = []
+    if not is_point(bp, speed_rpm, load_Nm):
+        missing.append(f"the model was not trained there (trained: {listed(bp)}), so its normal "
+                       "engine there is interpolated")
+    if pipe.reference_gains is not None:
+        gp, _ = check_reference_gains(pipe.reference_gains)
+        if not is_point(gp, speed_rpm, load_Nm):
+            missing.append(f"no calibration recording was there (calibrated: {listed(gp)}), so the "
+                           "reference gains are interpolated")
+    if not missing:
+        return None
+    return (f"operating point {got}: {'; '.join(missing)}. Interpolated harmonics can be a few "
+            "tenths of a decade off, so a p_slap not clearly 0 or 1 is uncertain here; for a sure "
+            "answer train on the point (pistonslap run --study) and pass normal recordings of the "
+            "engine at it (--calibration)")
 
 
 #: decades beyond the training rows' level span before a recording is called unlike them

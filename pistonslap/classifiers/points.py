@@ -101,6 +101,13 @@ def at_points(values, points, speed_rpm, load_Nm, *, geometric=False):
     return out
 
 
+def is_point(points, speed_rpm, load_Nm) -> bool:
+    """Whether (speed_rpm, load_Nm) is one of ``points`` (to 0.5 rpm and 0.05 N m)."""
+    bp = np.asarray(points, dtype=float).reshape(-1, 2)
+    return bool(np.any((np.abs(bp[:, 0] - float(speed_rpm)) <= SPEED_TOL_RPM)
+                       & (np.abs(bp[:, 1] - float(load_Nm)) <= LOAD_TOL_NM)))
+
+
 def outside_range(points, speed_rpm, load_Nm):
     """Which of speed and load lie outside the tabulated range; a list of field names.
 

@@ -236,7 +236,7 @@ def _level_note(tr) -> str:
         rng = ", ".join(f"{p['speed_rpm']:g}/{p['load_Nm']:g}: {p['gain_range'][0]:.2g}-{p['gain_range'][1]:.2g}"
                         for p in lr["points"] if "gain_range" in p)
         return (f"Level reference: MLP1 (and the PNN's normal-referenced phases) read each recording's "
-                f"harmonics times per-harmonic gains of the nearest calibration point: the simulated "
+                f"harmonics times per-harmonic gains of its calibration point (interpolated between points): the simulated "
                 f"healthy engine's mean amplitude over the normal calibration recordings' mean, harmonic "
                 f"by harmonic (envelope RMS ratio {pts}; per-harmonic range {rng}), which corrects the "
                 f"shape of the normal envelope as well as its level; " + tail)
@@ -248,7 +248,7 @@ def _level_note(tr) -> str:
 def _amplitude_note(tr) -> str:
     if tr.get("amplitude_reference") == "normal":
         return ("MLP1 input: log10 of each selected harmonic's amplitude (times the level-reference gain) "
-                "over the simulated healthy engine's mean at the nearest trained operating point, so "
+                "over the simulated healthy engine's mean at its trained operating point (interpolated between them), so "
                 "'louder than normal here' reads the same at every speed and load; the GA selected on "
                 "the same referenced training rows. Chosen by the simulation-only cross-validation "
                 "(Eq. (6) 0.10 against 0.23 on the paper study), after the rig numbers of the "
@@ -274,7 +274,7 @@ def _ensemble_note(tr) -> str:
 def _phase_note(tr) -> str:
     if tr.get("phase_reference") == "normal":
         return ("PNN input: phases of each recording's harmonics minus the simulated healthy engine's at "
-                "the nearest trained operating point (recordings first multiplied by the level-reference "
+                "its trained operating point (interpolated between them; recordings first multiplied by the level-reference "
                 "gain), i.e. of what the slap adds to a normal engine; phase harmonics selected on the "
                 "same referenced training phases.")
     return "PNN input: phases of the recordings' harmonics as they are (the seed)."
