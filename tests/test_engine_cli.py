@@ -21,6 +21,7 @@ BASE = ["simulate", "--speed", "2000", "--load", "80", "--cycles", "1"]
     (["--clearance", "one:3"], "--clearance"),
     (["--misfire", "7"], "--misfire"),
     (["--engine", "/no/such/engine.yaml"], "engine"),
+    (["--block", "no_such_block"], "--block"),
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, extra, field):
     out = tmp_path / "case.h5"
@@ -50,3 +51,26 @@ def test_simulate_writes_a_recording(tmp_path):
     truth = read_truth(out)
     assert truth["clearance_m"]["2"] == pytest.approx(1.5e-4)
     assert truth["engine"]["contact"]["restitution"] == 0.4
+
+
+def test_simulate_without_a_block_says_there_is_no_accelerometer(tmp_path, capsys):
+    out = tmp_path / "rigid.h5"
+    assert main(BASE + ["--warmup", "0", "--outputs", "minimal", "--out", str(out)]) == 0
+    assert "accel" not in Recording.read(out).channels
+    assert "no accelerometer" in capsys.readouterr().err
+
+
+def test_simulate_with_a_block_writes_its_accelerometer(tmp_path, capsys):
+    import yaml
+
+    from pistonslap.fe_block.config import BlockConfig, BlockMesh, Reduction, block_config_mapping
+    # a coarse block (first-order mesh, 4 kHz reduction): quick to build and to simulate
+    cfg = BlockConfig(name="cli_test", mesh=BlockMesh(maxh=0.05, maxh_bore=0.025, maxh_sensor=0.02, order=1),
+                      reduction=Reduction(cutoff_hz=4000.0, max_modes=40))
+    path = tmp_path / "block.yaml"
+    path.write_text(yaml.safe_dump(block_config_mapping(cfg), sort_keys=False))
+    out = tmp_path / "flex.h5"
+    assert main(BASE + ["--warmup", "0", "--outputs", "minimal", "--block", str(path), "--out", str(out)]) == 0
+    rec = Recording.read(out)
+    assert rec["accel"].unit == "m/s^2" and rec["accel"].data.std() > 0
+    assert "no accelerometer" not in capsys.readouterr().err

@@ -69,6 +69,15 @@ def _cmd_simulate(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".h5", ".hdf5"):
         raise ConfigError("--out", str(out), "a file name ending in .h5")
+    block = None
+    if args.block is not None:
+        from ..fe_block.block import FlexibleBlock
+        from ..fe_block.config import load_block_config
+        try:
+            cfg = load_block_config(args.block)
+        except (OSError, ValueError) as e:
+            raise ConfigError("--block", args.block, f"a block YAML file or a bundled block name ({e})") from None
+        block = FlexibleBlock.for_engine(cfg, eng)
 
     def progress(frac):
         if args.verbose:
@@ -76,13 +85,18 @@ def _cmd_simulate(args) -> int:
 
     t0 = time.perf_counter()
     rec = simulate(eng, args.speed, args.load, cycles=args.cycles, warmup_cycles=args.warmup,
-                   fs=args.fs, misfire=misfire, seed=args.seed, outputs=args.outputs, progress=progress)
+                   fs=args.fs, misfire=misfire, seed=args.seed, outputs=args.outputs, progress=progress,
+                   block=block)
     elapsed = time.perf_counter() - t0
     if args.verbose:
         print(file=sys.stderr)
     path = rec.write(out)
     print(f"wrote {path} ({len(rec.channels)} channels, {args.cycles} cycles after {args.warmup} warm-up, "
           f"{elapsed:.1f} s)")
+    if block is None:
+        # a recording without vibration cannot be diagnosed or explained: say why, and how
+        print("note: rigid bore, so no accelerometer channel; --block 3sfe_sweep (the main job's "
+              "block) adds the flexible block and its accelerometer", file=sys.stderr)
     if args.plots:
         from .plots import plot_case
         for p in plot_case(rec, args.plots):
@@ -111,6 +125,10 @@ def register(subparsers) -> None:
     p.add_argument("--outputs", choices=OUTPUTS, default="standard",
                    help="standard: forces at the solver rate; compact: forces low-passed to fs; "
                         "minimal: tacho, crank angle, pressures, accelerations")
+    p.add_argument("--block", metavar="BLOCK",
+                   help="flexible block YAML or bundled name, e.g. 3sfe_sweep (the main job's): the "
+                        "recording then has the block's accelerometer (accel); default: rigid bore, "
+                        "no accelerometer")
     p.add_argument("--out", required=True, help="output recording, .h5")
     p.add_argument("--plots", metavar="DIR", help="also write PNG plots of the case into DIR")
     p.add_argument("-v", "--verbose", action="store_true", help="show progress")
