@@ -38,6 +38,19 @@ def test_kurtogram_prints_pick_and_saves_figure(files, capsys):
     assert fig.is_file() and fig.stat().st_size > 1000
 
 
+def test_kurtogram_default_depth_follows_a_short_recording(files, tmp_path, capsys):
+    _, a, _ = files
+    # 25.6 kHz x 1 s allows 7 levels: no note
+    assert main(["kurtogram", str(a)]) == 0
+    assert "note" not in capsys.readouterr().err
+    short = synthetic_recording(2000.0, 0.2, pressure=True, seed=1).write(tmp_path / "short.h5")
+    assert main(["kurtogram", str(short)]) == 0            # 5120 samples: 5 levels
+    cap = capsys.readouterr()
+    assert "Kmax" in cap.out and "allow 5 level(s), not 7" in cap.err
+    assert main(["kurtogram", str(short), "--nlevel", "7"]) == 2   # asked for: refused, as before
+    assert "at most 5" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("argv,msg", [
     (["features", "{d}/missing.h5"], "no such file"),
     (["features", "{a}", "--band", "3000", "400"], "band_hz"),

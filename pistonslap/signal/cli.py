@@ -9,7 +9,10 @@ line with exit code 2.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
+
+import numpy as np
 
 from ..config import ConfigError
 
@@ -36,7 +39,9 @@ def register(subparsers) -> None:
     k = subparsers.add_parser("kurtogram", help="fast kurtogram (Antoni 2007) of a recording's vibration",
                               description="Fast kurtogram of one channel; prints the most impulsive band.")
     k.add_argument("file", metavar="FILE.h5")
-    k.add_argument("--nlevel", type=int, default=7, help="decomposition levels (default 7)")
+    k.add_argument("--nlevel", type=int, default=None,
+                   help="decomposition levels (default 7, or the deepest the recording's length "
+                        "allows, log2(n) - 7, when that is less)")
     k.add_argument("--channel", default="accel", help="channel (default accel)")
     k.add_argument("--out", metavar="FIG.png", help="save the kurtogram plot")
     k.set_defaults(func=_kurtogram)
@@ -70,12 +75,24 @@ def _features(args) -> int:
     return 0
 
 
+#: the kurtogram's depth unless --nlevel says otherwise or the recording is too short for it
+DEFAULT_NLEVEL = 7
+
+
 def _kurtogram(args) -> int:
     from ..recording import Recording
     from .kurtogram import fast_kurtogram
     rec = Recording.read(args.file, channels=[args.channel])
     ch = rec[args.channel]
-    r = fast_kurtogram(ch.data, ch.fs, args.nlevel, envelope=False)
+    nlevel = args.nlevel
+    if nlevel is None:
+        deepest = int(np.floor(np.log2(max(ch.data.size, 1)))) - 7
+        nlevel = min(DEFAULT_NLEVEL, max(deepest, 1))
+        if nlevel < DEFAULT_NLEVEL:
+            print(f"pistonslap kurtogram: note: {ch.data.size} samples allow {nlevel} level(s), not "
+                  f"{DEFAULT_NLEVEL} (a level needs n >= 2**(level+7)): the narrowest bands are "
+                  f"{ch.fs / 2 / 2 ** nlevel:.4g} Hz wide", file=sys.stderr)
+    r = fast_kurtogram(ch.data, ch.fs, nlevel, envelope=False)
     print(f"{args.file} [{args.channel}]: Kmax {r.kmax:.4g} at level {r.level:.3g}, "
           f"fc {r.fc_hz:.6g} Hz, bandwidth {r.bandwidth_hz:.6g} Hz, band {r.band_hz[0]:.6g}-{r.band_hz[1]:.6g} Hz")
     if args.out:
