@@ -275,28 +275,27 @@ def training_cases(cfg: RunConfig, block_path: str):
     return st, expand_study(st)
 
 
-def resolve_study(ref: str) -> str:
-    """A study YAML path for ``ref`` (a path or a bundled study name), checked to load."""
-    from .cases.study import load_study
+def _resolve(ref: str, load, field: str, what: str) -> str:
+    """A YAML path for ``ref`` (a path or a bundled name), checked to load with ``load``."""
     p = Path(ref)
     ref = str(p.resolve()) if p.suffix else ref
     try:
-        load_study(ref)
+        load(ref)
     except (OSError, ValueError) as e:
-        raise ConfigError("--study", ref, f"a study YAML file or a bundled study name ({e})") from None
+        raise ConfigError(field, ref, f"a {what} YAML file or a bundled {what} name ({e})") from None
     return ref
+
+
+def resolve_study(ref: str) -> str:
+    """A study YAML path for ``ref`` (a path or a bundled study name), checked to load."""
+    from .cases.study import load_study
+    return _resolve(ref, load_study, "--study", "study")
 
 
 def resolve_engine(ref: str) -> str:
     """An engine YAML path for ``ref`` (a path or a bundled engine name), checked to load."""
     from .engine_model import load_engine
-    p = Path(ref)
-    ref = str(p.resolve()) if p.suffix else ref
-    try:
-        load_engine(ref)
-    except (OSError, ValueError) as e:
-        raise ConfigError("engine", ref, f"an engine YAML file or a bundled engine name ({e})") from None
-    return ref
+    return _resolve(ref, load_engine, "engine", "engine")
 
 
 def _rig(cfg: RunConfig, block_path: str):
