@@ -120,12 +120,15 @@ def test_diagnose_calibration_sets_the_reference_gain(model_dir, tmp_path, capsy
     out = capsys.readouterr()
     gain_quiet = float(out.err.split("reference gain ")[1].split()[0])
     assert gain_quiet / gain_same == pytest.approx(4.0, rel=0.25)
-    # no shared operating point: a one-line error, exit 2
+    # at a point the model was not trained at (it was at 1500 and 3000 rpm): compared with its
+    # normal engine interpolated there, and the recordings diagnosed there read against it
+    _rec(2000.0, 80.0, 1.0, 1, seed=2005).write(tmp_path / "normal_2000_b.h5")
     assert main(["diagnose", "--model", str(model_dir), "--calibration",
-                 str(tmp_path / "normal_2000.h5"), f]) == 2
-    err = capsys.readouterr().err
-    assert "--calibration" in err and "2000 rpm/80 N m" in err and "allowed" in err
-    assert len(err.strip().splitlines()) == 1
+                 str(tmp_path / "normal_2000.h5"), str(tmp_path / "normal_2000_b.h5")]) == 0
+    out = capsys.readouterr()
+    assert "at 1 operating point(s)" in out.err
+    assert 0.6 < float(out.err.split("reference gain ")[1].split()[0]) < 1.6
+    assert json.loads(out.out)["slap"] is False
 
 
 def test_diagnose_calibration_rebuilds_a_per_harmonic_table(model_dir, tmp_path, capsys):

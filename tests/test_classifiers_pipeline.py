@@ -282,5 +282,10 @@ def test_range_note_tells_untrained_or_uncalibrated_operating_points(pipe):
                                                           "gains": [[1.0] * pipe.n_harmonics_]})
     assert range_note(ref, s, q) is None
     other = range_note(ref, float(pts[-1, 0]), float(pts[-1, 1]))
-    assert "no calibration recording was there" in other and "not trained" not in other
-    assert "--calibration" in other and "--study" in other
+    assert "no calibration recording was made there" in other and "not trained" not in other
+    assert "--calibration" in other
+    # calibrated at a point the model was not trained at: read against that calibration
+    mid = [0.5 * (pts[:, 0].min() + pts[:, 0].max()) + 7.0, q]
+    cal = copy.deepcopy(pipe).set_params(reference_gains={"points": [[s, q], mid],
+                                                          "gains": [[1.0] * pipe.n_harmonics_] * 2})
+    assert range_note(cal, *mid) is None

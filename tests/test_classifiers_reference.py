@@ -9,7 +9,7 @@ from sklearn.base import clone
 from pistonslap.classifiers import (DiagnosisPipeline, ModelError, envelope_rms, reference_gain,
                                     severity_from_clearance_ratio)
 from pistonslap.classifiers.diagnosis import excess_phases, normal_baseline
-from pistonslap.classifiers.points import point_weights
+from pistonslap.classifiers.points import at_points, point_weights
 from pistonslap.classifiers.synthetic import make_cases, make_grid
 from pistonslap.signal import two_cycle_harmonics
 
@@ -173,7 +173,12 @@ def test_reference_gain_from_normal_recordings_of_another_engine(train):
     assert [(p["speed_rpm"], p["load_Nm"], p["n_calibration"]) for p in per] == [
         (1500.0, 80.0, 1), (2000.0, 80.0, 2)]
     assert g == pytest.approx(2.5, rel=0.05)    # the model's baseline is of varied rows
-    assert pipe.reference_gain_from(normal.amplitudes, 2500.0, 80.0) == (1.0, [])
+    # at a point the model was not trained at: against its baseline interpolated there
+    assert 2500.0 not in pipe.baseline_points_[:, 0]
+    there = at_points(np.abs(pipe.baseline_), pipe.baseline_points_, 2500.0, 80.0, geometric=True)
+    g2, per2 = pipe.reference_gain_from(there / 2.5, 2500.0, 80.0)
+    assert [(p["speed_rpm"], p["load_Nm"]) for p in per2] == [(2500.0, 80.0)]
+    assert g2 == pytest.approx(2.5, rel=1e-9)
     nobase = copy.deepcopy(pipe)
     del nobase.baseline_
     with pytest.raises(ValueError, match="no normal baseline"):
@@ -250,6 +255,16 @@ def test_reference_gains_make_a_differently_shaped_normal_engine_read_normal(tra
     # the engine's own normal run reads exactly as the model's normal engine ...
     np.testing.assert_allclose(ref._detector_inputs(calib[:1], [2000.0], [80.0], ref._gain(calib[:1], 2000.0, 80.0)),
                                base._detector_inputs(normal_model[None], [2000.0], [80.0], 1.0), atol=1e-12)
+    # at a point the model was not trained at, normal runs there make their own row of the
+    # table (against the baseline interpolated there): such a run then reads its own level,
+    # log10(A / calibration), whatever the interpolation's error
+    other = calib[0] * np.exp(rng.normal(0.0, 0.3, n))
+    t2, per2 = base.reference_gains_from(np.vstack([calib, other[None]]), [2000.0, 2000.0, 2500.0],
+                                         [80.0, 80.0, 65.0])
+    assert [(p["speed_rpm"], p["load_Nm"]) for p in per2] == [(2000.0, 80.0), (2500.0, 65.0)]
+    at = copy.deepcopy(base).set_params(reference_gains=t2)
+    x = at._detector_inputs(2.0 * other[None], [2500.0], [65.0], at._gain(other[None], 2500.0, 65.0))
+    np.testing.assert_allclose(x, np.log10(2.0), atol=1e-12)
     # ... and the same table applies at the nearest point for other loads; a scalar gain cannot do it
     level = copy.deepcopy(base).set_params(reference_gain=float(per[0]["ratio"]))
     x_level = level._detector_inputs(calib[:1], [2000.0], [80.0], level._gain(calib[:1], 2000.0, 80.0))

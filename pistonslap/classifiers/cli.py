@@ -25,15 +25,18 @@ def _speed_note(pipe, speed_rpm, cylinder):
 
 
 def range_note(pipe, speed_rpm, load_Nm):
-    """A note when the model or its reference was not made at the operating point, else None.
+    """A note when the model's normal engine at the operating point is interpolated, else None.
 
-    Between the trained points the normal baseline, and between the
-    calibrated points the reference gains, are interpolated
-    (:mod:`.points`): the model's own normal engine at 1750/95, 2000/65,
-    2500/65 and 2500/80 rpm/N m read 0.05, 0.30, 0.17 and 0.24 decades rms off
-    the interpolated baseline over MLP1's harmonics (0.19, 0.29, 0.22, 0.21
-    from the nearest point), where a far-cylinder 3x slap adds about 0.1.
-    Outside the trained range the edge point is used.
+    MLP1 reads a recording against the normal engine at its operating point.
+    At a point with calibration recordings (the reference-gain table) that is
+    the calibration itself; elsewhere it is interpolated between tabulated
+    points (:mod:`.points`) - the gains between the calibrated points, the
+    model's baseline between the trained points when there is no table -
+    and single harmonics can be a few tenths of a decade off (the model's own
+    normal engine at 1750/95, 2000/65, 2500/65 and 2500/80 rpm/N m read 0.05,
+    0.30, 0.17 and 0.24 decades rms off its interpolated baseline over MLP1's
+    harmonics, where a far-cylinder 3x slap adds about 0.1). Outside the
+    trained range the edge point is used.
     """
     if not hasattr(pipe, "baseline_points_"):
         return None
@@ -44,29 +47,29 @@ def range_note(pipe, speed_rpm, load_Nm):
         return ", ".join(f"{s:g}/{q:g}" for s, q in pts) + " rpm/N m"
 
     bp = np.asarray(pipe.baseline_points_, dtype=float)
-    got = f"{speed_rpm:g} rpm, {load_Nm:g} N m"
+    gp = None if pipe.reference_gains is None else check_reference_gains(pipe.reference_gains)[0]
+    calibrated = gp is not None and is_point(gp, speed_rpm, load_Nm)
+    parts = []
     out = outside_range(bp, speed_rpm, load_Nm)
     if out:
         have = (f"{bp[:, 0].min():g}-{bp[:, 0].max():g} rpm, "
                 f"{bp[:, 1].min():g}-{bp[:, 1].max():g} N m")
-        return (f"operating point {got} is outside the trained range ({have}) in "
-                f"{' and '.join(out)}: the normal engine there is taken from the nearest edge, "
-                "so detection and rating are an extrapolation")
-    missing = []
-    if not is_point(bp, speed_rpm, load_Nm):
-        missing.append(f"the model was not trained there (trained: {listed(bp)}), so its normal "
-                       "engine there is interpolated")
-    if pipe.reference_gains is not None:
-        gp, _ = check_reference_gains(pipe.reference_gains)
-        if not is_point(gp, speed_rpm, load_Nm):
-            missing.append(f"no calibration recording was there (calibrated: {listed(gp)}), so the "
-                           "reference gains are interpolated")
-    if not missing:
+        parts.append(f"it is outside the trained range ({have}) in {' and '.join(out)}, so MLP1 "
+                     "and the PNN extrapolate")
+    if gp is not None and not calibrated:
+        parts.append(f"no calibration recording was made there (calibrated: {listed(gp)}), so the "
+                     "engine's normal envelope there is interpolated")
+    elif gp is None and not is_point(bp, speed_rpm, load_Nm):
+        parts.append(f"the model was not trained there (trained: {listed(bp)}), so its normal "
+                     "engine there is interpolated")
+    if not parts:
         return None
-    return (f"operating point {got}: {'; '.join(missing)}. Interpolated harmonics can be a few "
-            "tenths of a decade off, so a p_slap not clearly 0 or 1 is uncertain here; for a sure "
-            "answer train on the point (pistonslap run --study) and pass normal recordings of the "
-            "engine at it (--calibration)")
+    note = f"operating point {speed_rpm:g} rpm, {load_Nm:g} N m: " + "; ".join(parts)
+    if not calibrated:
+        note += (". Interpolated, single harmonics can be a few tenths of a decade off, so a p_slap "
+                 "not clearly 0 or 1 is uncertain here; normal recordings of the engine at this "
+                 "point (--calibration) make MLP1 read against them")
+    return note
 
 
 #: decades beyond the training rows' level span before a recording is called unlike them
@@ -153,7 +156,9 @@ def rereference(pipe, paths):
     pipe : DiagnosisPipeline
     paths : list of str
         Recordings of that engine (and measuring chain) at normal clearance, at
-        operating points the model was trained on. Never the recordings diagnosed.
+        the operating points to be diagnosed (best) or the model's trained ones;
+        at a point the model was not trained at they are compared with its
+        normal engine interpolated there. Never the recordings diagnosed.
 
     Returns
     -------
@@ -164,7 +169,7 @@ def rereference(pipe, paths):
     Raises
     ------
     ModelError
-        No recording shares an operating point with the model's normal baseline.
+        No recording has a level to compare (e.g. every one all zeros).
     """
 
     from ..recording import Recording
@@ -182,10 +187,8 @@ def rereference(pipe, paths):
     except ValueError as e:
         raise ModelError(f"--calibration: {e}") from None
     if not per:
-        have = ", ".join(f"{s:g} rpm/{q:g} N m" for s, q in pipe.baseline_points_)
-        got = ", ".join(sorted({f"{s:g} rpm/{q:g} N m" for s, q in zip(speeds, loads)}))
-        raise ModelError(f"--calibration: recordings at {got}; allowed: recordings at one of the "
-                         f"model's normal operating points ({have})")
+        raise ModelError("--calibration: no recording has an envelope level to compare; allowed: "
+                         "normal-clearance recordings with vibration")
     table = None
     if pipe.reference_gains is not None:
         table, per = pipe.reference_gains_from(np.vstack(amps), speeds, loads)
@@ -235,7 +238,8 @@ def register(subparsers):
                    help="model folder written by DiagnosisPipeline.save")
     p.add_argument("--calibration", action="append", metavar="NORMAL.h5", default=[],
                    help="a normal-clearance recording of the engine diagnosed, at an operating "
-                        "point the model was trained on (repeat the option for several); sets "
-                        "the model's reference gain for this run (never pass the files diagnosed)")
+                        "point to be diagnosed or one the model was trained on (repeat the option "
+                        "for several); sets the model's reference gains for this run (never pass "
+                        "the files diagnosed)")
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings (pistonslap HDF5)")
     p.set_defaults(func=_diagnose)

@@ -522,8 +522,9 @@ class DiagnosisPipeline(BaseEstimator):
         """The ``reference_gain`` for an engine, from normal recordings of it.
 
         Compares the envelope RMS of the given normal-clearance recordings with
-        that of the model's normal baseline (the training's normal rows) at the
-        shared operating points (:func:`pistonslap.classifiers.reference_gain`).
+        that of the model's normal baseline (the training's normal rows) at
+        their operating points (:func:`pistonslap.classifiers.reference_gain`;
+        at a point the model was not trained at, its baseline interpolated there).
         Does not set it: ``pipe.set_params(reference_gain=gain)``.
 
         Parameters
@@ -535,12 +536,31 @@ class DiagnosisPipeline(BaseEstimator):
         Returns
         -------
         gain : float
-            1.0 when no operating point is shared.
+            1.0 when no recording has a level to compare.
         per_point : list of dict
         """
         A, pts = self._normal_recordings("reference_gain_from", "baseline_", amplitudes, speed_rpm,
                                          load_Nm)
-        return reference_gain(np.abs(self.baseline_), self.baseline_points_, A, pts)
+        return reference_gain(*self._baseline_at(np.abs(self.baseline_), pts), A, pts)
+
+    def _baseline_at(self, baseline, points):
+        """The baseline rows and points, plus a row interpolated at each other point of ``points``.
+
+        A calibration recording at an operating point the model was not trained
+        at gets the model's normal engine there (:func:`.points.at_points`).
+        The gains made from it then hold the recordings at that point to the
+        calibration itself: ``gain * A / baseline = A / calibration``, whatever
+        the interpolation's error.
+        """
+        bp = np.asarray(self.baseline_points_, dtype=float)
+        # matched as reference_gain matches them: to whole rpm and N m
+        have = {(round(float(s)), round(float(q))) for s, q in bp}
+        extra = sorted({(round(float(s)), round(float(q))) for s, q in points} - have)
+        if not extra:
+            return baseline, bp
+        e = np.asarray(extra, dtype=float)
+        rows = at_points(baseline, bp, e[:, 0], e[:, 1], geometric=True)
+        return np.vstack([baseline, rows]), np.vstack([bp, e])
 
     def _normal_recordings(self, caller, needs, amplitudes, speed_rpm, load_Nm):
         """Checked rows of normal recordings and their (speed_rpm, load_Nm) points."""
@@ -555,8 +575,9 @@ class DiagnosisPipeline(BaseEstimator):
     def reference_gains_from(self, amplitudes, speed_rpm, load_Nm):
         """The ``reference_gains`` table for an engine, from normal recordings of it.
 
-        Per harmonic and shared operating point, the model's normal amplitude
-        (the training's healthy baseline) over the recordings' mean
+        Per harmonic and operating point of the recordings, the model's normal
+        amplitude (the training's healthy baseline; interpolated at a point it
+        was not trained at) over the recordings' mean
         (:func:`pistonslap.classifiers.reference_harmonic_gains`). Does not set
         it: ``pipe.set_params(reference_gains=table)``.
 
@@ -569,12 +590,12 @@ class DiagnosisPipeline(BaseEstimator):
         Returns
         -------
         table : dict or None
-            None when no operating point is shared.
+            None when no recording has a level to compare.
         per_point : list of dict
         """
         A, pts = self._normal_recordings("reference_gains_from", "baseline_amplitude_", amplitudes,
                                          speed_rpm, load_Nm)
-        return reference_harmonic_gains(self.baseline_amplitude_, self.baseline_points_, A, pts)
+        return reference_harmonic_gains(*self._baseline_at(self.baseline_amplitude_, pts), A, pts)
 
     # ------------------------------------------------------------- stages
     def detect(self, amplitudes, speed_rpm=None, load_Nm=None):
