@@ -275,27 +275,27 @@ def training_cases(cfg: RunConfig, block_path: str):
     return st, expand_study(st)
 
 
-def _resolve(ref: str, load, field: str, what: str) -> str:
+def _resolve(ref: str, load, field: str, allowed: str) -> str:
     """A YAML path for ``ref`` (a path or a bundled name), checked to load with ``load``."""
     p = Path(ref)
     ref = str(p.resolve()) if p.suffix else ref
     try:
         load(ref)
     except (OSError, ValueError) as e:
-        raise ConfigError(field, ref, f"a {what} YAML file or a bundled {what} name ({e})") from None
+        raise ConfigError(field, ref, f"{allowed} ({e})") from None
     return ref
 
 
 def resolve_study(ref: str) -> str:
     """A study YAML path for ``ref`` (a path or a bundled study name), checked to load."""
     from .cases.study import load_study
-    return _resolve(ref, load_study, "--study", "study")
+    return _resolve(ref, load_study, "--study", "a study YAML file or a bundled study name")
 
 
 def resolve_engine(ref: str) -> str:
     """An engine YAML path for ``ref`` (a path or a bundled engine name), checked to load."""
     from .engine_model import load_engine
-    return _resolve(ref, load_engine, "engine", "engine")
+    return _resolve(ref, load_engine, "engine", "an engine YAML file or a bundled engine name")
 
 
 def _rig(cfg: RunConfig, block_path: str):

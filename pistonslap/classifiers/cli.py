@@ -135,7 +135,7 @@ def diagnose_file(pipe, path):
 def model_notes(pipe, amplitudes, speed_rpm, load_Nm, diagnosis):
     """What to tell the user about one diagnosis beside its answer: a list of str.
 
-    The operating point against the trained ones (:func:`range_note`), the
+    The operating point against the trained and calibrated ones (:func:`range_note`), the
     level against the training rows (:func:`level_note`) and, for a detected
     slap, how its severity was rated at an untrained speed.
     """
@@ -171,7 +171,6 @@ def rereference(pipe, paths):
     ModelError
         No recording has a level to compare (e.g. every one all zeros).
     """
-
     from ..recording import Recording
     from ..signal import envelope_features
     from .diagnosis import ModelError
