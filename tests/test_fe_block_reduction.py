@@ -120,3 +120,14 @@ def test_mac_identity():
     m = mac(a, a * 3.0)
     assert np.allclose(np.diag(m), 1.0)
     assert np.all(m <= 1 + 1e-12)
+
+
+def test_a_second_reduction_gives_the_same_block(models):
+    # ARPACK's default start vector is random: each build flipped some modes' signs, so the
+    # reduced mass coupling and the sensor rows changed sign from one build to the next.
+    # Seeded and sign-fixed, only the sparse factor's last digits differ (~1e-13).
+    full, rm = models
+    again = craig_bampton(full, cutoff_hz=12000.0)
+    np.testing.assert_array_equal(again.mode_hz.shape, rm.mode_hz.shape)
+    for a, b in ((again.M, rm.M), (again.K, rm.K), (again.sensor_rows, rm.sensor_rows)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())

@@ -81,6 +81,10 @@ class _Factor:
         A = sp.coo_matrix(A)
         self.n = A.shape[0]
         self._A = ngs.la.SparseMatrixd.CreateFromCOO(A.row, A.col, A.data, self.n, self.n)
+        # Not bit-reproducible: two factors of one matrix solve to ~1e-13 apart, threaded or
+        # not (measured on the 3sfe_sweep block). UMFPACK repeats exactly but made that
+        # block's build 51 s instead of 24 s, so a build differs from the last in the last
+        # digits, which the chaotic slap model can amplify (README).
         with ngs.TaskManager():
             self._inv = self._A.Inverse(inverse="sparsecholesky")
         self._x = self._A.CreateVector()
@@ -132,9 +136,16 @@ def _cb_modes(fac, Kii, Kib, Mii, Mib, nb, ni, cutoff_hz, max_modes, correction)
     k = 40
     while True:
         k = min(k, max_modes, ni - 2)
-        w2, phi = spla.eigsh(Kii, k=k, M=Mii, sigma=0.0, OPinv=op, which="LM", tol=1e-10)
+        # a seeded start vector: ARPACK's default is an unseeded random one, which flipped
+        # mode signs from one build of a block to the next
+        v0 = np.random.default_rng(0).standard_normal(ni)
+        w2, phi = spla.eigsh(Kii, k=k, M=Mii, sigma=0.0, OPinv=op, which="LM", tol=1e-10, v0=v0)
         order = np.argsort(w2)
         w2, phi = w2[order], phi[:, order]
+        # each mode's sign fixed (eigenvectors are defined up to sign) by its projection on
+        # the start vector: never near 0 for a generic vector, where the largest component
+        # can tie between mirror-image nodes of a symmetric block
+        phi = phi * np.where(v0 @ phi < 0, -1.0, 1.0)
         f = np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi)
         if f[-1] > cutoff_hz or k >= max_modes or k >= ni - 2:
             break
