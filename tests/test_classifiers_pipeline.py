@@ -86,8 +86,9 @@ def test_no_slap_means_no_rating_even_at_zero_load(pipe, test_set):
     normal = test_set.y_slap == 0
     out = pipe.diagnose(test_set.amplitudes[normal], test_set.phases_deg[normal], 2000.0, 0.0)
     assert not any(o["slap"] for o in out)
-    with pytest.raises(ValueError, match="load_Nm"):
-        pipe.stages(test_set.amplitudes[normal], test_set.phases_deg[normal], 2000.0, 0.0)
+    # the ungated stages do not rate at no load either (MLP2 reads amplitudes per N m)
+    st = pipe.stages(test_set.amplitudes[normal], test_set.phases_deg[normal], 2000.0, 0.0)
+    assert np.isnan(st["severity"]).all() and np.isnan(st["clearance_ratio"]).all()
 
 
 def test_single_row_input(pipe, test_set):
@@ -289,3 +290,18 @@ def test_range_note_tells_untrained_or_uncalibrated_operating_points(pipe):
     cal = copy.deepcopy(pipe).set_params(reference_gains={"points": [[s, q], mid],
                                                           "gains": [[1.0] * pipe.n_harmonics_] * 2})
     assert range_note(cal, *mid) is None
+
+
+def test_no_load_is_diagnosed_but_not_rated(pipe, test_set):
+    from pistonslap.classifiers.cli import model_notes
+    slap = np.flatnonzero(test_set.y_slap == 1)[:3]
+    A, P, s = test_set.amplitudes[slap], test_set.phases_deg[slap], test_set.speed_rpm[slap]
+    loaded = pipe.diagnose(A, P, s, test_set.load_Nm[slap])
+    idle = pipe.diagnose(A, P, s, np.array([0.0, test_set.load_Nm[slap][1], 0.0]))
+    assert [d["severity"] for d in idle[::2]] == [None, None]
+    assert idle[1] == loaded[1]                                   # the loaded row as before
+    st = pipe.stages(A, P, s, np.array([0.0, test_set.load_Nm[slap][1], 0.0]))
+    assert np.isnan(st["severity"][[0, 2]]).all() and np.isfinite(st["severity"][1])
+    assert idle[0]["slap"] and idle[0]["cylinder"] is not None       # still detected and located
+    notes = model_notes(pipe, A[:1], float(s[0]), 0.0, idle[0])
+    assert any("severity not rated at load_Nm = 0" in n for n in notes)

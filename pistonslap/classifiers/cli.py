@@ -126,7 +126,7 @@ def diagnose_file(pipe, path):
     feats = envelope_features(rec, **(pipe.signal_settings or {}))
     try:
         d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
-    except ValueError as e:  # e.g. load_Nm <= 0 in the file, or features unlike training
+    except ValueError as e:  # e.g. features unlike training
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
     return {"recording": str(path), **d}, notes
@@ -140,7 +140,10 @@ def model_notes(pipe, amplitudes, speed_rpm, load_Nm, diagnosis):
     slap, how its severity was rated at an untrained speed.
     """
     notes = [range_note(pipe, speed_rpm, load_Nm), level_note(pipe, amplitudes, speed_rpm, load_Nm)]
-    if diagnosis["slap"]:
+    if diagnosis["slap"] and not load_Nm > 0:
+        notes.append(f"severity not rated at load_Nm = {load_Nm:g}: MLP2 reads the amplitudes per "
+                     "N m of load, so it rates loaded running only")
+    elif diagnosis["slap"]:
         notes.append(_speed_note(pipe, speed_rpm, diagnosis["cylinder"]))
     return [n for n in notes if n]
 

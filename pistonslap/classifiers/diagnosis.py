@@ -650,15 +650,18 @@ class DiagnosisPipeline(BaseEstimator):
         Returns
         -------
         dict of ndarray, each shape (n,)
-            ``p_slap``, ``slap`` (bool), ``cylinder`` (int), ``severity``,
-            ``clearance_ratio``, ``severity_model_rpm`` (the nearest trained speed; between
+            ``p_slap``, ``slap`` (bool), ``cylinder`` (int), ``severity`` (NaN where
+            ``load_Nm <= 0``), ``clearance_ratio``, ``severity_model_rpm`` (the nearest trained speed; between
             two trained speeds both models are blended, see :meth:`SeverityMLP.speed_weights`).
         """
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
         p = self.detect(A, speed, load)
         cyl = self.locate(P, A, speed, load)
-        sev = self.rate(A, speed, load, cyl)
+        sev = np.full(p.size, np.nan)   # NaN at no load, as in diagnose
+        r = load > 0
+        if r.any():
+            sev[r] = self.rate(A[r], speed[r], load[r], cyl[r])
         return {"p_slap": p, "slap": p >= self.threshold, "cylinder": cyl, "severity": sev,
                 "clearance_ratio": clearance_ratio_from_severity(sev),
                 "severity_model_rpm": self.rater_.model_speed_rpm(speed, cyl)}
@@ -676,10 +679,11 @@ class DiagnosisPipeline(BaseEstimator):
         list of dict
             ``{"slap": bool, "p_slap": float, "cylinder": int | None,
             "severity": float | None, "clearance_ratio": float | None}``.
-            Severity and clearance ratio are None where no slap is found, and
-            also where the severity model for that speed and cylinder learned
-            nothing (:meth:`SeverityMLP.informative`): its constant output is
-            not a rating.
+            Severity and clearance ratio are None where no slap is found, where
+            ``load_Nm <= 0`` (MLP2 reads amplitudes per N m of load), and where
+            the severity model for that speed and cylinder learned nothing
+            (:meth:`SeverityMLP.informative`): its constant output is not a
+            rating.
         """
         check_is_fitted(self, "detector_")
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
@@ -690,9 +694,12 @@ class DiagnosisPipeline(BaseEstimator):
         sev = np.full(p.size, np.nan)
         if slap.any():
             cyl[slap] = self.locate(P[slap], A[slap], speed[slap], load[slap])
-            sev[slap] = self.rate(A[slap], speed[slap], load[slap], cyl[slap])
-            rated = self.rater_.informative(speed[slap], cyl[slap])
-            sev[np.flatnonzero(slap)[~rated]] = np.nan
+            # MLP2 reads amplitudes per N m of load: no rating at no load (idle, motoring)
+            r = slap & (load > 0)
+            if r.any():
+                sev[r] = self.rate(A[r], speed[r], load[r], cyl[r])
+                rated = self.rater_.informative(speed[r], cyl[r])
+                sev[np.flatnonzero(r)[~rated]] = np.nan
         ratio = clearance_ratio_from_severity(sev)
         return [{"slap": bool(slap[i]), "p_slap": float(p[i]),
                  "cylinder": int(cyl[i]) if slap[i] else None,
