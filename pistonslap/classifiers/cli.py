@@ -235,7 +235,10 @@ def register(subparsers):
                     "/truth. A model from `pistonslap run` is referenced to the normal envelope of "
                     "the engine its calibration recordings came from (model.json "
                     "reference_gains, per harmonic and operating point); for another engine or "
-                    "measuring chain pass normal-clearance recordings of it with --calibration.")
+                    "measuring chain, or operating points it was not calibrated at, pass "
+                    "normal-clearance recordings of that engine at those points with "
+                    "--calibration. Notes on stderr say where a recording's operating point or "
+                    "level is unlike what the model was made for.")
     p.add_argument("--model", required=True, metavar="DIR",
                    help="model folder written by DiagnosisPipeline.save")
     p.add_argument("--calibration", action="append", metavar="NORMAL.h5", default=[],
