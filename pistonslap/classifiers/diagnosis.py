@@ -633,13 +633,25 @@ class DiagnosisPipeline(BaseEstimator):
         """Stage 3 severity per row (seed scale), shape (n,).
 
         ``cylinder`` picks the model when the rater is per cylinder; None
-        uses the located cylinder (needs phases: use :meth:`stages`).
+        uses the located cylinder (needs phases: use :meth:`stages`). NaN
+        where ``load_Nm <= 0``: MLP2 reads amplitudes per N m of load, so it
+        rates loaded running only (idle or motoring rows are not rated).
         """
         check_is_fitted(self, "rater_")
         A = np.atleast_2d(np.asarray(amplitudes, dtype=float))
+        n = A.shape[0]
+        speed = np.broadcast_to(np.asarray(speed_rpm, dtype=float).ravel()
+                                if np.ndim(speed_rpm) else float(speed_rpm), (n,))
+        load = np.broadcast_to(np.asarray(load_Nm, dtype=float).ravel()
+                               if np.ndim(load_Nm) else float(load_Nm), (n,))
+        cyl = None if cylinder is None else np.broadcast_to(np.asarray(cylinder).ravel()
+                                                            if np.ndim(cylinder) else cylinder, (n,))
         _, sev, _ = self._indices(self.n_harmonics_)
-        out = self.rater_.predict(self._rater_inputs(A, sev), speed_rpm=speed_rpm, load_Nm=load_Nm,
-                                  cylinder=cylinder)
+        out = np.full(n, np.nan)
+        r = load > 0
+        if r.any():
+            out[r] = self.rater_.predict(self._rater_inputs(A[r], sev), speed_rpm=speed[r],
+                                         load_Nm=load[r], cylinder=None if cyl is None else cyl[r])
         return out if self.severity_floor is None else np.maximum(out, float(self.severity_floor))
 
     def stages(self, amplitudes, phases_deg, speed_rpm, load_Nm):
@@ -658,10 +670,7 @@ class DiagnosisPipeline(BaseEstimator):
         A, P, speed, load = self._inputs(amplitudes, phases_deg, speed_rpm, load_Nm)
         p = self.detect(A, speed, load)
         cyl = self.locate(P, A, speed, load)
-        sev = np.full(p.size, np.nan)   # NaN at no load, as in diagnose
-        r = load > 0
-        if r.any():
-            sev[r] = self.rate(A[r], speed[r], load[r], cyl[r])
+        sev = self.rate(A, speed, load, cyl)
         return {"p_slap": p, "slap": p >= self.threshold, "cylinder": cyl, "severity": sev,
                 "clearance_ratio": clearance_ratio_from_severity(sev),
                 "severity_model_rpm": self.rater_.model_speed_rpm(speed, cyl)}
@@ -694,12 +703,9 @@ class DiagnosisPipeline(BaseEstimator):
         sev = np.full(p.size, np.nan)
         if slap.any():
             cyl[slap] = self.locate(P[slap], A[slap], speed[slap], load[slap])
-            # MLP2 reads amplitudes per N m of load: no rating at no load (idle, motoring)
-            r = slap & (load > 0)
-            if r.any():
-                sev[r] = self.rate(A[r], speed[r], load[r], cyl[r])
-                rated = self.rater_.informative(speed[r], cyl[r])
-                sev[np.flatnonzero(r)[~rated]] = np.nan
+            sev[slap] = self.rate(A[slap], speed[slap], load[slap], cyl[slap])   # NaN at no load
+            rated = self.rater_.informative(speed[slap], cyl[slap])
+            sev[np.flatnonzero(slap)[~rated]] = np.nan
         ratio = clearance_ratio_from_severity(sev)
         return [{"slap": bool(slap[i]), "p_slap": float(p[i]),
                  "cylinder": int(cyl[i]) if slap[i] else None,

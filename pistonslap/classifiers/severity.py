@@ -226,32 +226,23 @@ class SeverityMLP(RegressorMixin, BaseEstimator):
         return self
 
     def model_speed_rpm(self, speed_rpm, cylinder=None):
-        """The trained speed whose model rates a recording at ``speed_rpm``.
+        """The trained speed whose model weighs most in rating a recording at ``speed_rpm``.
+
+        The nearest trained speed (the lower one at a tie; among the models
+        trained for that cylinder with ``by_cylinder``; None: among all), i.e.
+        the heavier of :meth:`speed_weights`.
 
         Parameters
         ----------
         speed_rpm : float or array-like, shape (n,)
         cylinder : int or array-like, shape (n,), optional
-            With ``by_cylinder``: the nearest speed among the models trained
-            for that cylinder. None: among all trained speeds.
 
         Returns
         -------
         ndarray, shape (n,)
         """
-        check_is_fitted(self, "models_")
-        s = np.atleast_1d(np.asarray(speed_rpm, dtype=float)).ravel()
-        if cylinder is None or not self.by_cylinder:
-            return self._nearest(self.trained_speeds_rpm_, s)
-        cyl = _per_row("cylinder", cylinder, s.size).astype(int)
-        out = np.empty(s.size)
-        for c in np.unique(cyl):
-            speeds = np.array(sorted(g[0] for g in self.groups_ if g[1] == c))
-            if speeds.size == 0:
-                raise ValueError(f"cylinder: got {c}; allowed: one of the trained cylinders "
-                                 f"{sorted({g[1] for g in self.groups_})}")
-            out[cyl == c] = self._nearest(speeds, s[cyl == c])
-        return out
+        return np.array([max(row, key=lambda kw: kw[1])[0][0]
+                         for row in self.speed_weights(speed_rpm, cylinder)], dtype=float)
 
     def speed_weights(self, speed_rpm, cylinder=None):
         """Which trained models rate each row and with what weight.
