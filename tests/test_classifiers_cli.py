@@ -171,3 +171,22 @@ def test_diagnose_refuses_a_dead_sensor_and_notes_an_unlike_level(model_dir, tmp
     out = capsys.readouterr()
     assert json.loads(out.out)["recording"].endswith("in_g.h5")
     assert "quieter than anything it was trained on" in out.err
+
+
+def test_diagnose_notes_a_cylinder_located_without_pressure_or_cam(model_dir, tmp_path, capsys):
+    with_cam = _rec(2000.0, 80.0, 6.0, 3, seed=2301)
+    with_cam.write(tmp_path / "cam.h5")
+    no_cam = _rec(2000.0, 80.0, 6.0, 3, seed=2301)
+    del no_cam.channels["cam"]
+    no_cam.write(tmp_path / "no_cam.h5")
+    assert main(["diagnose", "--model", str(model_dir), str(tmp_path / "cam.h5")]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["slap"] is True and "located without" not in out.err
+    assert main(["diagnose", "--model", str(model_dir), str(tmp_path / "no_cam.h5")]) == 0
+    out = capsys.readouterr()
+    res = json.loads(out.out)
+    assert res["slap"] is True
+    twin = {1: 4, 4: 1, 2: 3, 3: 2}[res["cylinder"]]
+    assert (f"cylinder {res['cylinder']} located without a pressure_1 or cam channel, possibly "
+            f"cylinder {twin} instead: ") in out.err
+    assert "the cycle is off by 360 deg" in out.err

@@ -116,6 +116,18 @@ def test_repeats_at_one_operating_point_are_pooled_and_a_file_given_twice_is_use
     assert any("recording 3 holds the same vibration samples as recording 1" in n for n in rep["notes"])
 
 
+def test_a_recording_without_pressure_says_its_firing_tdc_is_a_guess(env):
+    rec = _truth(env, seed=13)
+    del rec.channels["pressure_1"]
+    rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "no_pressure")
+    assert rep["alignment"]["firing"] == ["vibration"]
+    note = [n for n in rep["notes"] if "no pressure_1 channel, so the firing TDC is a guess" in n]
+    assert len(note) == 1 and note[0].startswith("2000 rpm 80 N m: ")
+    assert "360 deg off the model" in note[0]
+    with_p = _run(env, [_truth(env, seed=13)], ["sensor_resonance", "block_mode"], "with_pressure")
+    assert not any("firing TDC is a guess" in n for n in with_p["notes"])
+
+
 def test_gain_notes_name_a_far_gain_and_a_gain_at_its_bound():
     import math
     from pistonslap.explain.pipeline import gain_notes

@@ -129,7 +129,34 @@ def diagnose_file(pipe, path):
     except ValueError as e:  # e.g. features unlike training
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
+    notes += [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"])] if n]
     return {"recording": str(path), **d}, notes
+
+
+#: a cylinder's 360-deg twin in an inline four (either firing order, 1-3-4-2 or 1-2-4-3)
+TWIN_CYLINDER = {1: 4, 4: 1, 2: 3, 3: 2}
+
+
+def firing_note(method, ambiguity, cylinder):
+    """A note when a located cylinder rests on a firing stroke not read from pressure or cam.
+
+    A once-per-revolution tacho marks both of cylinder 1's TDCs; which is the
+    firing one is told from ``pressure_1`` or a ``cam`` channel when the file
+    has one, else guessed from the vibration (:func:`pistonslap.signal.tacho.firing_pulses`).
+    A wrong guess shifts the cycle by 360 deg: detection (amplitudes) is
+    unchanged, the located cylinder becomes its twin. On the virtual rig's 88
+    recordings the vibration's guess disagreed with pressure in 11: 8 at
+    3000 rpm (where cylinder 1's own slap can ring louder after its exchange
+    TDC), 2 with cylinder 4 slapping, 1 with cylinder 1 misfiring (scratch
+    measurement, session 16). None for pressure or cam, or when nothing was
+    located.
+    """
+    if method in ("pressure", "cam") or cylinder is None:
+        return None
+    twin = TWIN_CYLINDER.get(int(cylinder))
+    alt = f", possibly cylinder {twin} instead" if twin else ""
+    return (f"cylinder {cylinder} located without a pressure_1 or cam channel{alt}: {ambiguity}. "
+            "A pressure_1 or cam channel in the recording settles it")
 
 
 def model_notes(pipe, amplitudes, speed_rpm, load_Nm, diagnosis):

@@ -370,8 +370,9 @@ def firing_pulses(pulse_times_s, fs: float, *, pressure=None, cam=None, vibratio
         ratio = float(hi / lo) if lo > 0 else float("inf")
         details = {"envelope_after_even": float(s0), "envelope_after_odd": float(s1)}
         method = "vibration"
-        tail = ("if the sensor is nearer cylinder 4, or cylinder 4 slaps harder, the cycle is off by "
-                "360 deg: cylinders 1<->4 and 3<->2 swap and odd-harmonic phases flip by 180 deg")
+        tail = ("if the sensor is nearer cylinder 4, or cylinder 4 slaps harder, or a slap rings "
+                "louder after the gas-exchange TDC (high speed), the cycle is off by 360 deg: "
+                "cylinders 1<->4 and 3<->2 swap and odd-harmonic phases flip by 180 deg")
         if ratio >= min_ratio:
             how = "far above" if not np.isfinite(ratio) else f"{ratio:.3g}x"
             amb = (f"firing TDC inferred from vibration only (envelope after the chosen TDC {how} "
