@@ -128,6 +128,15 @@ def test_a_recording_without_pressure_says_its_firing_tdc_is_a_guess(env):
     assert not any("firing TDC is a guess" in n for n in with_p["notes"])
 
 
+def test_report_json_is_strict_json():
+    from pistonslap.explain.report import jsonable
+    data = {"a": float("nan"), "b": [np.float64(np.inf), np.int64(3), np.bool_(True)],
+            "c": {1: np.array([1.0, -np.inf])}, "d": "text"}
+    out = jsonable(data)
+    assert out == {"a": None, "b": [None, 3, True], "c": {"1": [1.0, None]}, "d": "text"}
+    json.dumps(out, allow_nan=False)
+
+
 def test_gain_notes_name_a_far_gain_and_a_gain_at_its_bound():
     import math
     from pistonslap.explain.pipeline import gain_notes

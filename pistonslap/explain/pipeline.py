@@ -37,6 +37,7 @@ from .library import default_library, library_by_name
 from .locate import (CompareSettings, find_regions, pressure_significant, scatter_significant,
                      significance_mask)
 from .problem import Problem
+from .report import jsonable as _jsonable
 from .selector import Selector, SelectorSettings
 from .simulator import SimSettings, Simulator
 
@@ -415,13 +416,3 @@ def _fmt(x):
     return "n/a" if x is None else f"{x:.3g}"
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x

@@ -288,9 +288,26 @@ def write_report(report: dict, out_dir, extras) -> Path:
     except Exception as exc:  # figures must not lose the numbers
         figs = []
         report.setdefault("notes", []).append(f"figures failed: {exc!r}")
-    _atomic_write(out / "report.json", json.dumps(report, indent=1, default=_default))
+    _atomic_write(out / "report.json", json.dumps(jsonable(report), indent=1, default=_default,
+                                                  allow_nan=False))
     _atomic_write(out / "report.html", _html(report, figs))
     return out
+
+
+def jsonable(x):
+    """``x`` with numpy scalars as Python numbers and non-finite floats as None (strict JSON:
+    a browser's ``JSON.parse`` and most parsers refuse NaN and Infinity)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def _default(o):
