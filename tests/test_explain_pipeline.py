@@ -116,16 +116,33 @@ def test_repeats_at_one_operating_point_are_pooled_and_a_file_given_twice_is_use
     assert any("recording 3 holds the same vibration samples as recording 1" in n for n in rep["notes"])
 
 
-def test_a_recording_without_pressure_says_its_firing_tdc_is_a_guess(env):
+def test_without_pressure_the_model_as_given_tells_the_firing_tdc(env, monkeypatch):
+    import dataclasses
+
+    import pistonslap.explain.features as features
     rec = _truth(env, seed=13)
     del rec.channels["pressure_1"]
     rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "no_pressure")
-    assert rep["alignment"]["firing"] == ["vibration"]
-    note = [n for n in rep["notes"] if "no pressure_1 channel, so the firing TDC is a guess" in n]
-    assert len(note) == 1 and note[0].startswith("2000 rpm 80 N m: ")
-    assert "360 deg off the model" in note[0]
+    assert rep["alignment"]["firing"] == ["model as given"]
+    note = [n for n in rep["notes"] if "firing TDC told by matching the model as given" in n]
+    assert len(note) == 1 and note[0].startswith("2000 rpm 80 N m, recording 1: no pressure_1")
+    assert ": the vibration's guess, chi2" in note[0] and "UNCERTAIN" not in note[0]
+    assert rep["verdict"] == "nothing missing", rep["mismatch"]
+    # a wrong guess (cycles starting at the gas-exchange TDC) is put right
+    real = features._firing
+
+    def other_tdc(*a, **k):
+        fp = real(*a, **k)
+        return dataclasses.replace(fp, all_pulses_s=fp.all_pulses_s[1:], times_s=fp.all_pulses_s[1::2])
+    monkeypatch.setattr(features, "_firing", other_tdc)
+    wrong = _run(env, [rec], ["sensor_resonance", "block_mode"], "no_pressure_wrong_guess")
+    note = [n for n in wrong["notes"] if "firing TDC told by matching the model as given" in n]
+    assert len(note) == 1 and ": one revolution after the vibration's guess, chi2" in note[0]
+    assert wrong["verdict"] == "nothing missing", wrong["mismatch"]
+    monkeypatch.setattr(features, "_firing", real)
     with_p = _run(env, [_truth(env, seed=13)], ["sensor_resonance", "block_mode"], "with_pressure")
-    assert not any("firing TDC is a guess" in n for n in with_p["notes"])
+    assert with_p["alignment"]["firing"] == ["pressure"]
+    assert not any("firing TDC" in n for n in with_p["notes"])
 
 
 def test_report_json_is_strict_json():

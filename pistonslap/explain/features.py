@@ -180,11 +180,15 @@ def _band_envelope(x: np.ndarray, fs: float, lo: float, hi: float) -> np.ndarray
     return np.abs(hilbert(sosfiltfilt(sos, x))) ** 2
 
 
-def align(rec, spec: FeatureSpec | None = None) -> Aligned:
+def align(rec, spec: FeatureSpec | None = None, *, other_stroke: bool = False) -> Aligned:
     """Filter-bank crank-angle energies of ``rec`` (a :class:`pistonslap.recording.Recording`).
 
     Needs channels ``spec.channel`` (acceleration) and ``tacho``; raises a
     :class:`PistonslapError` naming what is missing or too short.
+    ``other_stroke``: start the cycles at the other of cylinder 1's two TDCs
+    than the firing-stroke choice made (one revolution later) - for a
+    recording whose firing stroke was guessed (no ``pressure_1``); ignored for
+    a crank-angle channel, which knows it.
     """
     from scipy.ndimage import map_coordinates
     spec = spec or FeatureSpec()
@@ -212,7 +216,7 @@ def align(rec, spec: FeatureSpec | None = None) -> Aligned:
         env_c = _band_envelope(x, accel.fs, lo, hi)
     else:
         env_c = _band_envelope(x, accel.fs, lo, hi)
-        times, method, note = _tacho_times(rec, accel, env_c, spc, quality)
+        times, method, note = _tacho_times(rec, accel, env_c, spc, quality, other_stroke)
         # cycles within 10 ms of either end carry filter edge effects: dropped while others remain
         edge = 0.01
         ok = (times[:, 0] >= edge) & (times[:, -1] <= (x.size - 1) / accel.fs - edge)
@@ -300,9 +304,9 @@ def _encoder_times(crank_deg: np.ndarray, fs: float, spc: int, phase_deg: float 
     return times, "crank angle channel", "crank angle from the crank_angle channel (simulation)"
 
 
-def _tacho_times(rec, accel, env_c, spc, notes: list | None = None):
+def _tacho_times(rec, accel, env_c, spc, notes: list | None = None, other_stroke: bool = False):
     from ..signal.angular import angular_resample
     fp = _firing(rec, accel, None, notes)
-    ang = angular_resample(env_c, accel.fs, np.asarray(fp.all_pulses_s, float), spc,
-                           pulses_per_cycle=2, min_cycles=1)
+    pulses = np.asarray(fp.all_pulses_s, float)[1 if other_stroke else 0:]
+    ang = angular_resample(env_c, accel.fs, pulses, spc, pulses_per_cycle=2, min_cycles=1)
     return ang.times_s, fp.method, fp.ambiguity

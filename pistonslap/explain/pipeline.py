@@ -108,25 +108,6 @@ def choose_fit_ops(ops: list[tuple[float, float]], n_fit: int, weight=None) -> l
     return chosen[:1] + sorted(chosen[1:])
 
 
-def firing_notes(problem: Problem) -> list[str]:
-    """Notes for recordings whose firing TDC was guessed (no ``pressure_1`` to tell it).
-
-    The model's runs know their crank angle; a recording with only a
-    once-per-revolution tacho has two candidate cycle starts, and the
-    vibration's guess (:func:`pistonslap.signal.tacho.firing_pulses`) was wrong
-    in 11 of the virtual rig's 88 recordings. Choosing it by the match with the
-    model as given was no better there (also 11 wrong: the model's normal
-    envelope is nearly the same at both TDCs), so the guess stands and is said.
-    """
-    out = []
-    for label, f in zip(problem.op_labels, problem.rec_features):
-        if f.firing_method in ("vibration", "assumed"):
-            out.append(f"{label}: no pressure_1 channel, so the firing TDC is a guess ({f.notes[0]}); "
-                       "were it wrong, the recording would sit 360 deg off the model and its "
-                       "mismatch would be read as missing physics")
-    return out
-
-
 def mismatch_weight(comps, mask) -> np.ndarray:
     """Per operating point, the located mismatch's excess chi2: ``sum z^2 - n`` over the
     significant cells ``mask`` (n_bands, n_windows), plus the excess of the scatter and
@@ -198,9 +179,6 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         for k, f in enumerate(problem.rec_features):
             for note in f.notes[1:]:      # the first says how firing TDC was told; the rest warn
                 say(f"    note: {problem.op_labels[k]}: {note}")
-        firing = firing_notes(problem)
-        for note in firing:
-            say(f"    note: {note}")
         n = len(problem.recordings)
         ops = [(r.speed_rpm, r.load_Nm) for r in problem.recordings]
         n_fit = st.n_fit or max(1, math.ceil(n / 3))
@@ -209,6 +187,9 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
         say("[2/5] locate: simulating the model as given")
         t0 = time.perf_counter()
         problem.set_reference(all_ops, st.reference_cycles)
+        firing = problem.choose_strokes()       # recordings without pressure_1: which TDC fires
+        for note in firing:
+            say(f"      note: {note}")
         base_all = problem.compare([{}], all_ops, "the model as given")[0]
         t_base = time.perf_counter() - t0
         # empirical null: the yardstick's spread on this data, set once from the model as given

@@ -26,6 +26,11 @@ __all__ = ["Problem", "model_key", "MIN_RECORDED_CYCLES"]
 
 #: complete 720-deg cycles a recording must hold (its scatter is the yardstick)
 MIN_RECORDED_CYCLES = 2
+#: firing-stroke choices that are guesses (no ``pressure_1`` or cam channel to tell them)
+GUESSED_FIRING = ("vibration", "assumed")
+#: chi-square lead (model as given, one stroke against the other) below which the stroke
+#: is called uncertain: a likelihood ratio under e^5 ~ 150
+STROKE_MIN_DCHI2 = 10.0
 
 
 def model_key(model: dict) -> str:
@@ -109,6 +114,8 @@ class Problem:
                     f"(record at least {MIN_RECORDED_CYCLES} x 720 deg plus ~10 ms at each end)")
         #: what pooling did (duplicates dropped, repeats pooled), for the report
         self.pooling: list[str] = []
+        #: per operating point, its recordings as (index given, Recording, Aligned)
+        self._members: list[list[tuple]] = []
         self.recordings, self.rec_features = self._pool(self.recordings, feats)
         self.op_labels = [_op_label(r) for r in self.recordings]
         self._feat: dict = {}
@@ -148,6 +155,7 @@ class Problem:
             if key in where:
                 i = where[key]
                 out_f[i] = _pooled(out_f[i], f)
+                self._members[i].append((k, r, f))
                 self.pooling.append(f"recording {k + 1} is at the operating point of an earlier one "
                                     f"({_op_label(r)}): their cycles are pooled "
                                     f"({out_f[i].n_cycles} in all)")
@@ -155,7 +163,62 @@ class Problem:
             where[key] = len(out_r)
             out_r.append(r)
             out_f.append(f)
+            self._members.append([(k, r, f)])
         return out_r, out_f
+
+    def choose_strokes(self) -> list[str]:
+        """Start guessed cycles at the stroke the model as given matches; returns notes.
+
+        A once-per-revolution tacho marks both of cylinder 1's TDCs. Without
+        ``pressure_1`` (or a cam channel) the firing one is guessed from the
+        vibration, and the guess fails often enough (11 of the virtual rig's 88
+        recordings, mostly at 3000 rpm) that a recording 360 deg off the model
+        would read as missing physics everywhere. Here each such recording is
+        compared with the model's reference run (:meth:`set_reference`, which
+        must come first) starting at either TDC, on as many cycles each, and the
+        stroke with the lower chi-square is kept (on the rig's 49 recordings
+        without a slap fault: 48 right, where the vibration's guess had 45).
+        A lead under :data:`STROKE_MIN_DCHI2` is called uncertain in the note.
+        """
+        from functools import reduce
+        notes = []
+        for o, members in enumerate(self._members):
+            ref = self.ref_features[o]
+            if ref is None or not any(f.firing_method in GUESSED_FIRING for _, _, f in members):
+                continue
+            feats = []
+            for k, rec, f in members:
+                if f.firing_method not in GUESSED_FIRING:
+                    feats.append(f)
+                    continue
+                try:
+                    g = align(rec, self.spec, other_stroke=True)
+                except PistonslapError:
+                    g = None
+                n = min(f.n_cycles, g.n_cycles) if g is not None else 0
+                where = f"{self.op_labels[o]}, recording {k + 1}: no pressure_1 channel"
+                if n < MIN_RECORDED_CYCLES:
+                    feats.append(f)
+                    notes.append(f"{where}; the firing TDC is the vibration's guess ({f.notes[0]})")
+                    continue
+                # on as many cycles each: a shorter one has a wider noise floor and a lower chi2
+                c_keep, c_other = (compare_all([x.cycles(slice(0, n))], [ref], self.settings,
+                                               model_vars=[self.model_var[o]], sim_refs=[ref])[0].chi2
+                                   for x in (f, g))
+                pick, other = (g, c_keep) if c_other < c_keep else (f, c_other)
+                lead = abs(c_keep - c_other)
+                how = ("the vibration's guess" if pick is f else
+                       "one revolution after the vibration's guess")
+                sure = ("" if lead >= STROKE_MIN_DCHI2 else
+                        f"; UNCERTAIN (lead under {STROKE_MIN_DCHI2:g}): were it wrong, the recording "
+                        "would sit 360 deg off the model and its mismatch would read as missing physics")
+                notes.append(f"{where}; firing TDC told by matching the model as given: {how}, "
+                             f"chi2 {min(c_keep, c_other):.1f} against {other:.1f} one revolution "
+                             f"off{sure}")
+                from dataclasses import replace
+                feats.append(replace(pick, firing_method="model as given"))
+            self.rec_features[o] = reduce(_pooled, feats)
+        return notes
 
     def set_reference(self, ops: list[int], cycles: int = 3, label: str = "reference") -> None:
         """Simulate the model as given over ``cycles`` cycles at ``ops``: its own
