@@ -176,9 +176,12 @@ class Problem:
         would read as missing physics everywhere. Here each such recording is
         compared with the model's reference run (:meth:`set_reference`, which
         must come first) starting at either TDC, on as many cycles each, and the
-        stroke with the lower chi-square is kept (on the rig's 49 recordings
-        without a slap fault: 48 right, where the vibration's guess had 45).
-        A lead under :data:`STROKE_MIN_DCHI2` is called uncertain in the note.
+        stroke with the lower chi-square is kept. Measured with pressure removed
+        (session 16): the blinded benchmark's 200 recordings of four seeds, 197
+        right where the vibration's guess had 170; the rig's 48 normal ones 46
+        against 44 (its slap faults, a faulty engine against a healthy model,
+        30 of 40 against 33). A lead under :data:`STROKE_MIN_DCHI2` is called
+        uncertain in the note.
         """
         from functools import reduce
         notes = []
