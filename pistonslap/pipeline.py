@@ -433,6 +433,18 @@ def store_features(store, cases, settings, cache: Path, label: str) -> list[dict
 
 # ----------------------------------------------------------------- training --
 
+def stroke_reference(rows):
+    """Crank-window maps of the training recordings (``rows`` from :func:`store_features`), with
+    which ``pistonslap diagnose`` tells the firing TDC of a recording without pressure or cam
+    (:mod:`pistonslap.classifiers.stroke`)."""
+    from .classifiers.stroke import StrokeReference
+    from .recording import Recording
+    t0 = time.perf_counter()
+    ref = StrokeReference.from_recordings(Recording.read(r["file"]) for r in rows)
+    _say(f"stroke maps of {len(rows)} training recordings ({time.perf_counter() - t0:.1f} s)")
+    return ref
+
+
 def base_feature_set(rows):
     """One FeatureSet row per simulated training case; labels from the study index."""
     from .classifiers import FeatureSet
@@ -867,6 +879,9 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
             pipe = None
     if pipe is None:
         pipe, info = train(cfg, trows, crows, tdir, study.n_variations)
+    if getattr(pipe, "stroke_reference_", None) is None:
+        pipe.stroke_reference_ = stroke_reference(trows)
+        pipe.save(tdir / "model")
     # the model a user points `pistonslap diagnose` at
     pipe.save(work / "model")
     timings["train_s"] = time.perf_counter() - t

@@ -190,3 +190,43 @@ def test_diagnose_notes_a_cylinder_located_without_pressure_or_cam(model_dir, tm
     assert (f"cylinder {res['cylinder']} located without a pressure_1 or cam channel, possibly "
             f"cylinder {twin} instead: ") in out.err
     assert "the cycle is off by 360 deg" in out.err
+
+
+def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path, capsys):
+    from pistonslap.classifiers.stroke import StrokeReference
+
+    def rec_near_1(speed, load, ratio, cyl, seed):
+        # the sensor is nearest cylinder 1: its combustion reads loudest, cylinder 4's (360 deg
+        # later) quietest - what tells the two revolutions apart (the maps' whole-cycle pattern)
+        bursts = [(40.0, 5.0), (220.0, 3.0), (400.0, 1.5), (580.0, 3.0)]
+        if ratio > 1:
+            bursts.append((15.0 + 180.0 * firing_slot(cyl), 4.0 * (ratio - 1) * load / 80.0))
+        return synthetic.synthetic_recording(speed, duration_s=0.5, bursts=bursts, noise_std=0.5,
+                                             cam=True, amplitude_jitter=0.05, seed=seed, load_Nm=load)
+    # training recordings that know their stroke (cam), as the main job's simulations do
+    train = [rec_near_1(s, q, r, c, seed=2400 + 10 * c + int(r) + int(s / 100))
+             for s in (1500.0, 3000.0) for q in (50.0, 110.0) for r, c in ((1.0, 1), (6.0, 1), (6.0, 4))]
+    pipe = DiagnosisPipeline.load(model_dir)
+    pipe.stroke_reference_ = StrokeReference.from_recordings(train)
+    with_maps = pipe.save(tmp_path / "with_maps")
+    assert DiagnosisPipeline.load(with_maps).stroke_reference_.maps.shape == (12, 5, 72)
+    # cylinder 4 slaps 15 deg after its firing TDC, 360 deg after cylinder 1's: the vibration's
+    # guess takes that revolution for cylinder 1's firing one
+    rec = rec_near_1(1500.0, 50.0, 6.0, 4, seed=2501)
+    rec.write(tmp_path / "cam.h5")
+    del rec.channels["cam"]
+    rec.write(tmp_path / "no_cam.h5")
+    out = {}
+    for name, model in (("cam", model_dir), ("guess", model_dir), ("maps", with_maps)):
+        f = tmp_path / ("cam.h5" if name == "cam" else "no_cam.h5")
+        assert main(["diagnose", "--model", str(model), str(f)]) == 0
+        cap = capsys.readouterr()
+        out[name] = (json.loads(cap.out)["cylinder"], cap.err)
+    assert out["cam"][0] == 4 and "located without" not in out["cam"][1]
+    assert out["guess"][0] == 1 and "possibly cylinder 4 instead" in out["guess"][1]
+    assert out["maps"][0] == 4
+    assert ("cylinder 4 located without a pressure_1 or cam channel, the firing TDC told by the "
+            "training recordings' crank-window maps at 1500 rpm / 50 N m (one revolution after "
+            "the vibration's guess") in out["maps"][1]
+    with pytest.raises(ValueError, match="does not know its firing TDC"):
+        StrokeReference.from_recordings([rec])

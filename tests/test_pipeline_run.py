@@ -181,6 +181,15 @@ def test_a_recording_at_another_rate_is_diagnosed_as_at_the_model_rate(job, tmp_
         assert y["p_slap"] == pytest.approx(x["p_slap"], abs=0.02)
 
 
+def test_the_model_carries_the_training_recordings_stroke_maps(job):
+    from pistonslap.classifiers import DiagnosisPipeline
+    work, _, _ = job
+    n_train = len((work / "train_cases" / "index.jsonl").read_text().splitlines())
+    ref = DiagnosisPipeline.load(work / "model").stroke_reference_
+    assert ref.maps.shape == (n_train, 5, 72)
+    assert ref.points.tolist() == [[2000.0, 80.0], [2000.0, 110.0]]
+
+
 def test_fresh_refuses_a_foreign_folder(tmp_path):
     (tmp_path / "keep.txt").write_text("not a run folder")
     with pytest.raises(RunError, match="not a pistonslap run folder"):

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 
 from ..config import PistonslapError
+from .stroke import UNCERTAIN_LEAD
 
 
 def _speed_note(pipe, speed_rpm, cylinder):
@@ -123,38 +124,60 @@ def diagnose_file(pipe, path):
     from .diagnosis import ModelError
 
     rec = Recording.read(path)
-    feats = envelope_features(rec, **(pipe.signal_settings or {}))
+    settings = pipe.signal_settings or {}
+    feats = envelope_features(rec, **settings)
+    stroke = None
+    if feats.firing_method not in TOLD_FIRING and getattr(pipe, "stroke_reference_", None) is not None:
+        stroke = pipe.stroke_reference_.choose(rec)
+        if stroke.other:
+            feats = envelope_features(rec, **settings, other_stroke=True)
     try:
         d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
     except ValueError as e:  # e.g. features unlike training
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
-    notes += [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"])] if n]
+    notes += [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"], stroke)] if n]
     return {"recording": str(path), **d}, notes
 
 
+#: firing-stroke evidence that tells the stroke (the rest guess it)
+TOLD_FIRING = ("pressure", "cam")
 #: a cylinder's 360-deg twin in an inline four (either firing order, 1-3-4-2 or 1-2-4-3)
 TWIN_CYLINDER = {1: 4, 4: 1, 2: 3, 3: 2}
 
 
-def firing_note(method, ambiguity, cylinder):
-    """A note when a located cylinder rests on a firing stroke not read from pressure or cam.
+def firing_note(method, ambiguity, cylinder, stroke=None):
+    """A note on a located cylinder whose firing stroke was not read from pressure or cam.
 
     A once-per-revolution tacho marks both of cylinder 1's TDCs; which is the
-    firing one is told from ``pressure_1`` or a ``cam`` channel when the file
+    firing one is read from ``pressure_1`` or a ``cam`` channel when the file
     has one, else guessed from the vibration (:func:`pistonslap.signal.tacho.firing_pulses`).
     A wrong guess shifts the cycle by 360 deg: detection (amplitudes) is
     unchanged, the located cylinder becomes its twin. On the virtual rig's 88
     recordings the vibration's guess disagreed with pressure in 11: 8 at
     3000 rpm (where cylinder 1's own slap can ring louder after its exchange
-    TDC), 2 with cylinder 4 slapping, 1 with cylinder 1 misfiring (scratch
-    measurement, session 16). None for pressure or cam, or when nothing was
+    TDC), 2 with cylinder 4 slapping, 1 with cylinder 1 misfiring. A model
+    with the training recordings' maps (``stroke``, a
+    :class:`.stroke.StrokeChoice`) has chosen the start by them instead (88
+    of those 88 right); the note then says so, and names the twin only when
+    that choice is uncertain. None for pressure or cam, or when nothing was
     located.
     """
-    if method in ("pressure", "cam") or cylinder is None:
+    if method.split(" ")[0] in TOLD_FIRING or cylinder is None:
         return None
     twin = TWIN_CYLINDER.get(int(cylinder))
     alt = f", possibly cylinder {twin} instead" if twin else ""
+    if stroke is not None:
+        how = ("one revolution after the vibration's guess" if stroke.other else
+               "the vibration's guess")
+        told = (f"the firing TDC told by the training recordings' crank-window maps at "
+                f"{stroke.point[0]:g} rpm / {stroke.point[1]:g} N m ({how}; distance "
+                f"{stroke.distance:.4g} against {stroke.distance_other:.4g} one revolution off)")
+        if not stroke.uncertain:
+            return f"cylinder {cylinder} located without a pressure_1 or cam channel, {told}"
+        return (f"cylinder {cylinder} located without a pressure_1 or cam channel{alt}: {told} is "
+                f"UNCERTAIN (lead {100 * stroke.lead:.1f} %, under {100 * UNCERTAIN_LEAD:g} %). "
+                "A pressure_1 or cam channel in the recording settles it")
     return (f"cylinder {cylinder} located without a pressure_1 or cam channel{alt}: {ambiguity}. "
             "A pressure_1 or cam channel in the recording settles it")
 

@@ -8,9 +8,10 @@ cycle ``c`` and crank window ``w`` the mean squared envelope
 recording's energies is its noise floor (:mod:`.locate`).
 
 Firing TDC of cylinder 1 is told from the once-per-revolution tacho with
-``pressure_1`` when the file has it, else from the vibration
-(:func:`pistonslap.signal.tacho.firing_pulses`); simulation and recording go
-through the same code.
+``pressure_1`` when the file has it, else a ``cam`` channel, else guessed from
+the vibration (:func:`pistonslap.signal.tacho.firing_pulses`; explain then
+checks the guess against the model as given, :meth:`.problem.Problem.choose_strokes`);
+simulation and recording go through the same code.
 """
 from __future__ import annotations
 
@@ -154,12 +155,12 @@ def _firing(rec, accel, spec: FeatureSpec, notes: list | None = None):
     pulses = usable_pulses(tacho.data, tacho.fs, notes)
     if pulses.size >= 2:
         check_stated_speed(pulses, rec.speed_rpm)
-    pressure = None
-    if "pressure_1" in rec and rec["pressure_1"].fs == tacho.fs:
-        pressure = rec["pressure_1"].data
+    def same_fs(name):
+        return rec[name].data if name in rec and rec[name].fs == tacho.fs else None
+    # evidence in the order firing_pulses uses it: pressure, a once-per-cycle cam pulse, vibration
     vib = accel.data if accel.fs == tacho.fs else None
-    fp = firing_pulses(pulses, tacho.fs, pressure=pressure, vibration=vib)
-    return fp
+    return firing_pulses(pulses, tacho.fs, pressure=same_fs("pressure_1"), cam=same_fs("cam"),
+                         vibration=vib)
 
 
 @lru_cache(maxsize=256)

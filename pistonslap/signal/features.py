@@ -126,7 +126,7 @@ def _same_fs(rec, names):
 def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 1440,
                       n_harmonics: int = 40, firing: str = "auto", channel: str = "accel",
                       order: int = 4, tacho_offset_deg: float = 0.0,
-                      fs_hz: float | None = None) -> EnvelopeFeatures:
+                      fs_hz: float | None = None, other_stroke: bool = False) -> EnvelopeFeatures:
     """Squared-envelope features of a recording (seed section 3).
 
     Parameters
@@ -162,6 +162,12 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         so its band-pass is the same digital filter as that of the features it
         is compared with (a trained model stores the rate it was trained at).
         Default: the recording's own rate.
+    other_stroke : bool
+        Start the cycles one revolution after the firing-stroke choice, at the
+        other of cylinder 1's two TDCs: for a recording whose choice was a
+        guess that other evidence overrules (see
+        :mod:`pistonslap.classifiers.stroke`). ``firing_method`` then ends in
+        ``" (other stroke)"``.
 
     Returns
     -------
@@ -204,6 +210,10 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         kw["vibration"] = acc.data
         kw["band_hz"] = band
     fp = firing_pulses(pulses, fs, **kw)
+    if other_stroke:
+        from dataclasses import replace
+        fp = replace(fp, times_s=fp.all_pulses_s[1::2].copy(), all_pulses_s=fp.all_pulses_s[1:].copy(),
+                     parity=1 - fp.parity, method=fp.method + " (other stroke)")
 
     env2 = squared_envelope(bandpass(acc.data, fs, band, order))
     if not (np.isfinite(tacho_offset_deg) and -360 < tacho_offset_deg < 360):

@@ -1,0 +1,158 @@
+"""Which of cylinder 1's two TDCs fires, for a recording without pressure or cam.
+
+A once-per-revolution tacho marks both of cylinder 1's TDCs. Without
+``pressure_1`` or a ``cam`` channel the signal chain guesses the firing one
+from the vibration (:func:`pistonslap.signal.tacho.firing_pulses`), and a wrong
+guess moves the cycle by 360 deg: the located cylinder becomes its twin.
+
+The training study's recordings know their crank angle. Each is kept here as a
+crank-window x band map of its vibration (the filter bank of
+:func:`pistonslap.explain.features.align`: log mean squared envelope in 10-deg
+windows of five octave bands). A recording is mapped starting at either TDC,
+each map is compared with the nearest training map at the nearest trained
+operating point (a gain per band removed: sensor and transfer path), and the
+start whose nearest map is nearer wins. Measured with pressure removed
+(session 16): the virtual rig's 88 recordings 88 right (the vibration's guess
+77), 24 at untrained operating points 23 (23), the explain benchmark's 200
+(another block, other physics) 199 (170).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["StrokeReference", "StrokeChoice", "crank_band_map", "UNCERTAIN_LEAD"]
+
+#: relative lead of the nearer start under which the choice is called uncertain (the two
+#: wrong choices measured had leads of 5.5 % and 6 %)
+UNCERTAIN_LEAD = 0.10
+_TINY = 1e-30
+
+
+def _spec():
+    from ..explain.features import FeatureSpec
+    return FeatureSpec()
+
+
+def crank_band_map(rec, *, other_stroke: bool = False) -> np.ndarray:
+    """Log cycle-mean energy per band and crank window of a recording's ``accel``.
+
+    Parameters
+    ----------
+    rec : pistonslap.recording.Recording
+        ``accel`` and ``tacho`` (or a ``crank_angle`` channel).
+    other_stroke : bool
+        Cycles from the other of cylinder 1's two TDCs than the firing choice.
+
+    Returns
+    -------
+    ndarray, shape (n_bands, n_windows)
+        ln of the mean squared envelope ((m/s^2)^2) in each 10-deg window.
+    """
+    from ..explain.features import align
+    return np.log(align(rec, _spec(), other_stroke=other_stroke).mean_energy + _TINY)
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Squared distance of two maps with a gain per band removed (bands both carry)."""
+    n = min(a.shape[0], b.shape[0])
+    d = a[:n] - b[:n]
+    d = d - d.mean(axis=1, keepdims=True)
+    return float(np.sum(d ** 2))
+
+
+@dataclass
+class StrokeChoice:
+    """Outcome of :meth:`StrokeReference.choose`.
+
+    Attributes
+    ----------
+    other : bool
+        True: the cycles start one revolution after the vibration's guess.
+    distance : float
+        Distance of the chosen start's map to its nearest training map.
+    distance_other : float
+        The same for the start not chosen.
+    point : (float, float)
+        Trained operating point (rpm, N m) whose maps were compared.
+    """
+    other: bool
+    distance: float
+    distance_other: float
+    point: tuple
+
+    @property
+    def lead(self) -> float:
+        """Relative lead of the chosen start, (other - chosen) / chosen."""
+        return (self.distance_other - self.distance) / max(self.distance, _TINY)
+
+    @property
+    def uncertain(self) -> bool:
+        return self.lead < UNCERTAIN_LEAD
+
+
+@dataclass
+class StrokeReference:
+    """Crank-window x band maps of the training recordings, per operating point.
+
+    Attributes
+    ----------
+    points : ndarray, shape (m, 2)
+        Trained operating points (rpm, N m).
+    maps : ndarray, shape (n, n_bands, n_windows)
+        :func:`crank_band_map` of each training recording.
+    point_index : ndarray of int, shape (n,)
+        Row of ``points`` each map belongs to.
+    """
+    points: np.ndarray
+    maps: np.ndarray
+    point_index: np.ndarray
+
+    @classmethod
+    def from_recordings(cls, recordings, progress=None) -> "StrokeReference":
+        """Maps of recordings that know their crank angle (simulations)."""
+        from ..explain.features import align
+        maps, pts = [], []
+        for k, rec in enumerate(recordings):
+            a = align(rec, _spec())
+            if a.firing_method in ("vibration", "assumed"):
+                raise ValueError(f"stroke reference: recording {k + 1} does not know its firing TDC "
+                                 "(no crank_angle, pressure_1 or cam channel)")
+            maps.append(np.log(a.mean_energy + _TINY))
+            pts.append((round(float(rec.speed_rpm)), round(float(rec.load_Nm), 1)))
+            if progress and (k + 1) % 50 == 0:
+                progress(f"stroke maps: {k + 1} recordings")
+        if not maps:
+            raise ValueError("stroke reference: no recordings")
+        upts, idx = np.unique(np.array(pts, dtype=float), axis=0, return_inverse=True)
+        return cls(points=upts, maps=np.stack(maps), point_index=np.asarray(idx).ravel())
+
+    def nearest_point(self, speed_rpm: float, load_Nm: float) -> int:
+        """Index of the trained point nearest in speed and load, each scaled by its trained span."""
+        span = np.ptp(self.points, axis=0)
+        span = np.where(span > 0, span, 1.0)
+        d = (((self.points - [speed_rpm, load_Nm]) / span) ** 2).sum(axis=1)
+        return int(np.argmin(d))
+
+    def choose(self, rec) -> StrokeChoice:
+        """Pick the TDC that starts ``rec``'s cycles (a recording whose firing stroke is guessed)."""
+        i = self.nearest_point(rec.speed_rpm, rec.load_Nm)
+        ref = self.maps[self.point_index == i]
+        d = [min(_distance(crank_band_map(rec, other_stroke=o), m) for m in ref) for o in (False, True)]
+        other = d[1] < d[0]
+        return StrokeChoice(other=bool(other), distance=min(d), distance_other=max(d),
+                            point=(float(self.points[i, 0]), float(self.points[i, 1])))
+
+    def arrays(self) -> dict:
+        """For :meth:`DiagnosisPipeline.save`."""
+        return {"points": self.points, "maps": self.maps, "index": self.point_index}
+
+    @classmethod
+    def from_arrays(cls, a: dict) -> "StrokeReference":
+        ref = cls(points=np.asarray(a["points"], float), maps=np.asarray(a["maps"], float),
+                  point_index=np.asarray(a["index"], int))
+        if ref.maps.ndim != 3 or ref.point_index.shape != (ref.maps.shape[0],) \
+                or ref.points.shape[1:] != (2,) or ref.point_index.max(initial=0) >= len(ref.points):
+            raise ValueError("stroke arrays do not match")
+        return ref
