@@ -158,9 +158,9 @@ def firing_note(method, ambiguity, cylinder, stroke=None):
     3000 rpm (where cylinder 1's own slap can ring louder after its exchange
     TDC), 2 with cylinder 4 slapping, 1 with cylinder 1 misfiring. A model
     with the training recordings' maps (``stroke``, a
-    :class:`.stroke.StrokeChoice`) has chosen the start by them instead (88
-    of those 88 right); the note then says so, and names the twin only when
-    that choice is uncertain. None for pressure or cam, or when nothing was
+    :class:`.stroke.StrokeChoice`) has chosen the start by them instead (84
+    of those 88 right, 3 of the 4 misses uncertain); the note then says so,
+    and names the twin only when that choice is uncertain. None for pressure or cam, or when nothing was
     located.
     """
     if method.split(" ")[0] in TOLD_FIRING or cylinder is None:

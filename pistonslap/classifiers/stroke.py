@@ -11,10 +11,11 @@ crank-window x band map of its vibration (the filter bank of
 windows of five octave bands). A recording is mapped starting at either TDC,
 each map is compared with the nearest training map at the nearest trained
 operating point (a gain per band removed: sensor and transfer path), and the
-start whose nearest map is nearer wins. Measured with pressure removed
-(session 16): the virtual rig's 88 recordings 88 right (the vibration's guess
-77), 24 at untrained operating points 23 (23), the explain benchmark's 200
-(another block, other physics) 199 (170).
+start whose nearest map is nearer wins. Measured with pressure removed and
+the default run's 100 training maps (session 16): the virtual rig's 88
+recordings 84 right (the vibration's guess 77), 24 at untrained operating
+points 24 (23), the explain benchmark's 200 (another block, other physics)
+193 (170); 10 of the 11 wrong had a lead under :data:`UNCERTAIN_LEAD`.
 """
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ import numpy as np
 
 __all__ = ["StrokeReference", "StrokeChoice", "crank_band_map", "UNCERTAIN_LEAD"]
 
-#: relative lead of the nearer start under which the choice is called uncertain (the two
-#: wrong choices measured had leads of 5.5 % and 6 %)
+#: relative lead of the nearer start under which the choice is called uncertain (10 of the
+#: 11 wrong choices measured had leads of 0.4-6 %; 37 of 312 choices fall under it)
 UNCERTAIN_LEAD = 0.10
 _TINY = 1e-30
 
