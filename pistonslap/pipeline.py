@@ -45,7 +45,8 @@ KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
 PIPELINE_SCHEMA = 4
 #: what the report holds; a new value rebuilds reports (not the simulations or the model)
-REPORT_VERSION = 4    # 2: per-case notes on the level; 3: on the operating point; 4: interpolation wording
+REPORT_VERSION = 5    # 2: per-case notes on the level; 3: on the operating point; 4: interpolation wording;
+#                       5: second opinion on the cylinder (crank-window maps)
 MARKER = "run.json"
 
 
@@ -433,15 +434,16 @@ def store_features(store, cases, settings, cache: Path, label: str) -> list[dict
 
 # ----------------------------------------------------------------- training --
 
-def stroke_reference(rows):
+def crank_map_reference(rows):
     """Crank-window maps of the training recordings (``rows`` from :func:`store_features`), with
-    which ``pistonslap diagnose`` tells the firing TDC of a recording without pressure or cam
-    (:mod:`pistonslap.classifiers.stroke`)."""
-    from .classifiers.stroke import StrokeReference
+    which ``pistonslap diagnose`` tells the firing TDC of a recording without pressure or cam and
+    gives a second opinion on the cylinder (:mod:`pistonslap.classifiers.crank_maps`)."""
+    from .classifiers.crank_maps import CrankMapReference
     from .recording import Recording
     t0 = time.perf_counter()
-    ref = StrokeReference.from_recordings(Recording.read(r["file"]) for r in rows)
-    _say(f"stroke maps of {len(rows)} training recordings ({time.perf_counter() - t0:.1f} s)")
+    cyl = [int((r["params"].get("slap_cylinders") or [0])[0]) for r in rows]
+    ref = CrankMapReference.from_recordings((Recording.read(r["file"]) for r in rows), cyl)
+    _say(f"crank-window maps of {len(rows)} training recordings ({time.perf_counter() - t0:.1f} s)")
     return ref
 
 
@@ -752,19 +754,28 @@ def diagnose_rows(pipe, rows) -> list[dict]:
     outputs (``stage_cylinder``, ``stage_severity``, ``stage_clearance_ratio``)
     for the report's case-by-case figures, and ``notes``: what ``diagnose``
     would say on stderr about the model against the recording (its operating
-    point and level: :func:`pistonslap.classifiers.cli.model_notes`).
+    point and level: :func:`pistonslap.classifiers.cli.model_notes`; where the
+    crank-window maps disagree: :func:`~pistonslap.classifiers.cli.map_opinion`), and
+    the maps' own answer (``map_cylinder``: 0 normal, else the slapping cylinder;
+    ``map_slap_cylinder``: the nearest slap map's cylinder), None without maps.
     """
-    from .classifiers.cli import model_notes
+    from .classifiers.cli import map_opinion, model_notes
+    from .recording import Recording
+    maps = getattr(pipe, "crank_maps_", None) is not None
     out = []
     for r in rows:
         a, p = r["amplitude"][None, :], r["phase_deg"][None, :]
         s, q = float(r["speed_rpm"]), float(r["load_Nm"])
         d = pipe.diagnose(a, p, s, q)[0]
         st = pipe.stages(a, p, s, q)
+        m, map_notes = map_opinion(pipe, Recording.read(r["file"]), d) if maps else (None, [])
         out.append({"recording": r["file"], "case_id": r["case_id"], "speed_rpm": s, "load_Nm": q, **d,
                     "stage_cylinder": int(st["cylinder"][0]), "stage_severity": float(st["severity"][0]),
                     "stage_clearance_ratio": float(st["clearance_ratio"][0]),
-                    "notes": model_notes(pipe, a, s, q, d)})
+                    # the crank-window maps' second opinion: 0 = normal, else the slapping cylinder
+                    "map_cylinder": None if m is None else m.cylinder,
+                    "map_slap_cylinder": None if m is None else m.slap_cylinder,
+                    "notes": model_notes(pipe, a, s, q, d) + map_notes})
     return out
 
 
@@ -879,8 +890,8 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
             pipe = None
     if pipe is None:
         pipe, info = train(cfg, trows, crows, tdir, study.n_variations)
-    if getattr(pipe, "stroke_reference_", None) is None:
-        pipe.stroke_reference_ = stroke_reference(trows)
+    if getattr(pipe, "crank_maps_", None) is None or pipe.crank_maps_.cylinder is None:
+        pipe.crank_maps_ = crank_map_reference(trows)
         pipe.save(tdir / "model")
     # the model a user points `pistonslap diagnose` at
     pipe.save(work / "model")

@@ -193,7 +193,7 @@ def test_diagnose_notes_a_cylinder_located_without_pressure_or_cam(model_dir, tm
 
 
 def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path, capsys):
-    from pistonslap.classifiers.stroke import StrokeReference
+    from pistonslap.classifiers.crank_maps import CrankMapReference
 
     def rec_near_1(speed, load, ratio, cyl, seed):
         # the sensor is nearest cylinder 1: its combustion reads loudest, cylinder 4's (360 deg
@@ -207,9 +207,9 @@ def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path,
     train = [rec_near_1(s, q, r, c, seed=2400 + 10 * c + int(r) + int(s / 100))
              for s in (1500.0, 3000.0) for q in (50.0, 110.0) for r, c in ((1.0, 1), (6.0, 1), (6.0, 4))]
     pipe = DiagnosisPipeline.load(model_dir)
-    pipe.stroke_reference_ = StrokeReference.from_recordings(train)
+    pipe.crank_maps_ = CrankMapReference.from_recordings(train)
     with_maps = pipe.save(tmp_path / "with_maps")
-    assert DiagnosisPipeline.load(with_maps).stroke_reference_.maps.shape == (12, 5, 72)
+    assert DiagnosisPipeline.load(with_maps).crank_maps_.maps.shape == (12, 5, 72)
     # cylinder 4 slaps 15 deg after its firing TDC, 360 deg after cylinder 1's: the vibration's
     # guess takes that revolution for cylinder 1's firing one
     rec = rec_near_1(1500.0, 50.0, 6.0, 4, seed=2501)
@@ -229,4 +229,33 @@ def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path,
             "training recordings' crank-window maps at 1500 rpm / 50 N m (one revolution after "
             "the vibration's guess") in out["maps"][1]
     with pytest.raises(ValueError, match="does not know its firing TDC"):
-        StrokeReference.from_recordings([rec])
+        CrankMapReference.from_recordings([rec])
+
+    # the maps' second opinion: labelled maps, saved and loaded with the model
+    labels = [c if r > 1 else 0 for s_ in (1500.0, 3000.0) for q in (50.0, 110.0)
+              for r, c in ((1.0, 1), (6.0, 1), (6.0, 4))]
+    pipe.crank_maps_ = CrankMapReference.from_recordings(train, labels)
+    agree = pipe.save(tmp_path / "labelled")
+    assert DiagnosisPipeline.load(agree).crank_maps_.cylinder.tolist() == labels
+    # labels swapped (cylinder 4's slap maps called cylinder 2's): the note names the disagreement
+    pipe.crank_maps_ = CrankMapReference.from_recordings(train, [2 if c == 4 else c for c in labels])
+    swapped = pipe.save(tmp_path / "swapped")
+    for model, expect in ((agree, None), (swapped, 2)):
+        assert main(["diagnose", "--model", str(model), str(tmp_path / "cam.h5")]) == 0
+        cap = capsys.readouterr()
+        assert json.loads(cap.out)["cylinder"] == 4
+        if expect is None:
+            assert "crank-window maps" not in cap.err
+        else:
+            assert ("cylinder 4 located by the PNN, but the training recordings' crank-window maps at "
+                    "1500 rpm / 50 N m point to cylinder 2") in cap.err
+    normal = rec_near_1(1500.0, 50.0, 1.0, 1, seed=2502)
+    normal.write(tmp_path / "normal.h5")
+    assert main(["diagnose", "--model", str(agree), str(tmp_path / "normal.h5")]) == 0
+    cap = capsys.readouterr()
+    # the symmetric synthetic engine MLP1 learned reads this louder cylinder 1 as slap; the maps
+    # of the engine itself do not, and the note says so
+    assert json.loads(cap.out)["slap"] is True
+    assert ("but the nearest of the training recordings' crank-window maps at 1500 rpm / 50 N m is a "
+            "normal one") in cap.err
+    assert "located by the PNN, but" not in cap.err      # no cylinder opinion on a normal map

@@ -181,13 +181,20 @@ def test_a_recording_at_another_rate_is_diagnosed_as_at_the_model_rate(job, tmp_
         assert y["p_slap"] == pytest.approx(x["p_slap"], abs=0.02)
 
 
-def test_the_model_carries_the_training_recordings_stroke_maps(job):
+def test_the_model_carries_the_training_recordings_crank_maps(job):
     from pistonslap.classifiers import DiagnosisPipeline
     work, _, _ = job
     n_train = len((work / "train_cases" / "index.jsonl").read_text().splitlines())
-    ref = DiagnosisPipeline.load(work / "model").stroke_reference_
+    ref = DiagnosisPipeline.load(work / "model").crank_maps_
     assert ref.maps.shape == (n_train, 5, 72)
     assert ref.points.tolist() == [[2000.0, 80.0], [2000.0, 110.0]]
+    assert sorted(set(ref.cylinder.tolist())) == [0, 1, 3]       # normal, cylinder 1 and 3 slap
+    res = json.loads((work / "report" / "results.json").read_text())
+    so = res["second_opinion"]
+    assert so["n_slap"] == res["detection"]["n_slap"] and 0 <= so["found"] <= so["n_slap"]
+    assert all(c["map_cylinder"] in (0, 1, 3) for c in res["cases"])
+    assert "A second opinion: the training recordings' crank-window maps" in (
+        work / "report" / "index.html").read_text()
 
 
 def test_fresh_refuses_a_foreign_folder(tmp_path):

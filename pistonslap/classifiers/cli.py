@@ -7,7 +7,7 @@ import sys
 import numpy as np
 
 from ..config import PistonslapError
-from .stroke import UNCERTAIN_LEAD
+from .crank_maps import UNCERTAIN_LEAD
 
 
 def _speed_note(pipe, speed_rpm, cylinder):
@@ -127,8 +127,8 @@ def diagnose_file(pipe, path):
     settings = pipe.signal_settings or {}
     feats = envelope_features(rec, **settings)
     stroke = None
-    if feats.firing_method not in TOLD_FIRING and getattr(pipe, "stroke_reference_", None) is not None:
-        stroke = pipe.stroke_reference_.choose(rec)
+    if feats.firing_method not in TOLD_FIRING and getattr(pipe, "crank_maps_", None) is not None:
+        stroke = pipe.crank_maps_.choose(rec)
         if stroke.other:
             feats = envelope_features(rec, **settings, other_stroke=True)
     try:
@@ -137,7 +137,40 @@ def diagnose_file(pipe, path):
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
     notes += [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"], stroke)] if n]
+    notes += map_opinion(pipe, rec, d, stroke)[1]
     return {"recording": str(path), **d}, notes
+
+
+def map_opinion(pipe, rec, diagnosis, stroke=None):
+    """The crank-window maps' second opinion on a diagnosis: (:class:`.crank_maps.MapMatch` or
+    None, list of notes where it disagrees with MLP1 or the PNN).
+
+    The recording's map starts at the TDC its features do (``stroke`` when one
+    was chosen). None and no notes for a model without labelled maps.
+    """
+    ref = getattr(pipe, "crank_maps_", None)
+    if ref is None or ref.cylinder is None:
+        return None, []
+    from .crank_maps import crank_band_map
+    m = ref.match(crank_band_map(rec, other_stroke=bool(stroke is not None and stroke.other)),
+                  rec.speed_rpm, rec.load_Nm)
+    where = f"the training recordings' crank-window maps at {m.point[0]:g} rpm / {m.point[1]:g} N m"
+    notes = []
+    if diagnosis["slap"] and m.cylinder == 0:
+        notes.append(f"slap found by MLP1 (p {diagnosis['p_slap']:.2f}), but the nearest of {where} is a "
+                     f"normal one (distance {m.distance_normal:.4g}, the nearest slap map "
+                     f"{m.distance_slap:.4g}): the detection is uncertain")
+    elif not diagnosis["slap"] and m.cylinder > 0:
+        notes.append(f"no slap found by MLP1 (p {diagnosis['p_slap']:.2f}), but the nearest of {where} "
+                     f"holds cylinder {m.cylinder}'s slap (distance {m.distance_slap:.4g}, the nearest "
+                     f"normal map {m.distance_normal:.4g}): a slap may be missed")
+    cyl = diagnosis["cylinder"]
+    if cyl is not None and m.cylinder > 0 and m.slap_cylinder != int(cyl):
+        notes.append(f"cylinder {cyl} located by the PNN, but {where} point to cylinder "
+                     f"{m.slap_cylinder} (its nearest slap map at distance {m.distance_slap:.4g}, "
+                     f"another cylinder's at {m.distance_other_cylinder:.4g}): the located cylinder "
+                     "is uncertain")
+    return m, notes
 
 
 #: firing-stroke evidence that tells the stroke (the rest guess it)
@@ -158,7 +191,7 @@ def firing_note(method, ambiguity, cylinder, stroke=None):
     3000 rpm (where cylinder 1's own slap can ring louder after its exchange
     TDC), 2 with cylinder 4 slapping, 1 with cylinder 1 misfiring. A model
     with the training recordings' maps (``stroke``, a
-    :class:`.stroke.StrokeChoice`) has chosen the start by them instead (84
+    :class:`.crank_maps.StrokeChoice`) has chosen the start by them instead (84
     of those 88 right, 3 of the 4 misses uncertain); the note then says so,
     and names the twin only when that choice is uncertain. None for pressure or cam, or when nothing was
     located.

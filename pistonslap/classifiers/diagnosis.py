@@ -264,8 +264,8 @@ class DiagnosisPipeline(BaseEstimator):
     detector_, locator_, rater_ : fitted stages
     n_harmonics_ : int
         Number of harmonic columns the inputs must have.
-    stroke_reference_ : StrokeReference, optional
-        Crank-window maps of the training recordings (:mod:`.stroke`), set by
+    crank_maps_ : CrankMapReference, optional
+        Crank-window maps of the training recordings (:mod:`.crank_maps`), set by
         the main job after ``fit`` (``fit`` sees features, not recordings) and
         saved with the model: ``pistonslap diagnose`` tells the firing TDC of
         a recording without pressure or cam by them.
@@ -744,8 +744,8 @@ class DiagnosisPipeline(BaseEstimator):
             arrays["baseline:im"] = self.baseline_.imag
             if hasattr(self, "baseline_amplitude_"):
                 arrays["baseline:amp"] = self.baseline_amplitude_
-        if getattr(self, "stroke_reference_", None) is not None:
-            arrays.update({f"stroke:{k}": v for k, v in self.stroke_reference_.arrays().items()})
+        if getattr(self, "crank_maps_", None) is not None:
+            arrays.update({f"maps:{k}": v for k, v in self.crank_maps_.arrays().items()})
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         blob = buf.getvalue()
@@ -844,10 +844,10 @@ class DiagnosisPipeline(BaseEstimator):
                         raise ValueError("baseline arrays do not match the harmonics")
             if pipe.amplitude_reference == "normal" and not hasattr(pipe, "baseline_amplitude_"):
                 raise ValueError("amplitude_reference='normal' but no baseline:amp array")
-            if "stroke:maps" in arrays:        # models saved before it: the vibration's guess
-                from .stroke import StrokeReference
-                pipe.stroke_reference_ = StrokeReference.from_arrays(
-                    {k[len("stroke:"):]: v for k, v in arrays.items() if k.startswith("stroke:")})
+            if "maps:maps" in arrays:        # models saved before it: the vibration's guess
+                from .crank_maps import CrankMapReference
+                pipe.crank_maps_ = CrankMapReference.from_arrays(
+                    {k[len("maps:"):]: v for k, v in arrays.items() if k.startswith("maps:")})
             lr = meta.get("level_range")       # models saved before it: no level check
             if lr is not None and hasattr(pipe, "baseline_amplitude_"):
                 pipe.level_range_ = (float(lr[0]), float(lr[1]))

@@ -186,6 +186,7 @@ def write_report(ctx: dict, out) -> dict:
                                         "detector_members") if k in tr},
         "variation": tr["variation"],
         "detection": det, "localization": loc, "severity": sev, "targets": sc["targets"],
+        "second_opinion": sc.get("second_opinion"),
         "cases": cases, "seed": SEED_RESULTS, "simulation": ctx["simulation"],
         "timings_s": ctx["timings_s"], "figures": made, "notes": NOTES + _update_notes(ctx.get("model_update")),
         "model_update": ctx.get("model_update"),
@@ -338,6 +339,18 @@ def _html(R) -> str:
                  for i, c in enumerate(R["cases"])]
     cases_tab = _table(["#", "truth (fault state)", "rpm", "N m", "MLP1 p_slap", "decision", "true cyl",
                         "PNN cyl", "true ratio", "MLP2 severity", "rated ratio", "note"], case_rows, "small")
+    so = R.get("second_opinion")
+    second_html = "" if not so else (
+        "<h2>A second opinion: the training recordings' crank-window maps</h2><p>The nearest "
+        "training recording's map (log mean squared envelope in 10-deg crank windows of five octave "
+        "bands, a gain per band removed; <code>classifiers.crank_maps</code>) at the nearest trained "
+        "operating point: a nearest-neighbour classifier on the same simulations and other features. "
+        "Not the method's answer (that is MLP1 and the PNN above, and the targets are scored on them); "
+        "where it disagrees, the case's note says so. On these rig recordings it finds "
+        f"<b>{so['found']}/{so['n_slap']}</b> slap cases with <b>{so['false_alarms']}/{so['n_normal']}</b> "
+        f"false alarms and names the cylinder of <b>{so['located']}/{so['n_slap']}</b>; it disagrees with "
+        f"MLP1 on {so['disagree_detection']} recording(s) and with the PNN on {so['disagree_cylinder']} "
+        "slap case(s).</p>")
     tr = R["training"]
     tfit = tr["training_fit"]
     T = R["timings_s"]
@@ -369,6 +382,7 @@ cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_r
 <h2>Stage 3: severity (MLP2 per speed and cylinder, linear output)</h2>
 <p>{_esc(_severity_note(tr))}</p>{sev_tab}{by}
 {fig('fig24_mlp2_outputs.png', 'Fig. 24(a) counterpart: MLP2 output case by case')}
+{second_html}
 <h2>Training</h2>
 <p>Hidden sizes chosen by cross-validated Eq. (6) (MLP1, PNN: variations of a case kept in one fold;
 MLP2: {_esc(tr['hidden_size'].get('severity_cv_note', ''))}; a single candidate means no CV was run;

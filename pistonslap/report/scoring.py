@@ -185,6 +185,18 @@ def score(diagnosis: list[dict], truths: list[dict]) -> dict:
     else:
         targets["severity_untrained"] = {"met": False, "detail": "no 4.5x/8x cases in this design"}
 
+    # the crank-window maps' own answers (a second opinion, not the method's: see classifiers.crank_maps)
+    mc = [d.get("map_cylinder") for d in diagnosis]
+    second = None
+    if n and all(c is not None for c in mc):
+        mc = np.array(mc, dtype=int)
+        msc = np.array([d["map_slap_cylinder"] for d in diagnosis], dtype=int)
+        second = {"found": int((y & (mc > 0)).sum()), "n_slap": int(y.sum()),
+                  "false_alarms": int((~y & (mc > 0)).sum()), "n_normal": int((~y).sum()),
+                  "located": int((msc[y] == cyl[y]).sum()),
+                  "disagree_detection": int(((mc > 0) != yhat).sum()),
+                  "disagree_cylinder": int((y & (msc != loc_c)).sum())}
+
     cases = []
     for d, t, e in zip(diagnosis, truths, rel):
         cases.append({"case_id": d["case_id"], "fault_state": t["fault_state"], "speed_rpm": d["speed_rpm"],
@@ -195,6 +207,7 @@ def score(diagnosis: list[dict], truths: list[dict]) -> dict:
                       "stage_cylinder": d["stage_cylinder"], "stage_severity": d["stage_severity"],
                       "stage_clearance_ratio": d["stage_clearance_ratio"],
                       "ratio_rel_error": None if not np.isfinite(e) else float(e),
+                      "map_cylinder": d.get("map_cylinder"),
                       "notes": list(d.get("notes", []))})
     return {"detection": det, "localization": loc, "severity": sevd, "targets": targets,
-            "cases": cases, "seed": SEED_RESULTS}
+            "cases": cases, "seed": SEED_RESULTS, "second_opinion": second}

@@ -166,7 +166,7 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         Start the cycles one revolution after the firing-stroke choice, at the
         other of cylinder 1's two TDCs: for a recording whose choice was a
         guess that other evidence overrules (see
-        :mod:`pistonslap.classifiers.stroke`). ``firing_method`` then ends in
+        :mod:`pistonslap.classifiers.crank_maps`). ``firing_method`` then ends in
         ``" (other stroke)"``.
 
     Returns
