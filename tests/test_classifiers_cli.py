@@ -240,8 +240,10 @@ def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path,
     # labels swapped (cylinder 4's slap maps called cylinder 2's): the note names the disagreement
     pipe.crank_maps_ = CrankMapReference.from_recordings(train, [2 if c == 4 else c for c in labels])
     swapped = pipe.save(tmp_path / "swapped")
+    assert main(["diagnose", "--model", str(swapped), str(tmp_path / "cam.h5")]) == 0
+    assert "crank-window maps" not in capsys.readouterr().err      # only when asked for
     for model, expect in ((agree, None), (swapped, 2)):
-        assert main(["diagnose", "--model", str(model), str(tmp_path / "cam.h5")]) == 0
+        assert main(["diagnose", "--second-opinion", "--model", str(model), str(tmp_path / "cam.h5")]) == 0
         cap = capsys.readouterr()
         assert json.loads(cap.out)["cylinder"] == 4
         if expect is None:
@@ -251,7 +253,7 @@ def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path,
                     "1500 rpm / 50 N m point to cylinder 2") in cap.err
     normal = rec_near_1(1500.0, 50.0, 1.0, 1, seed=2502)
     normal.write(tmp_path / "normal.h5")
-    assert main(["diagnose", "--model", str(agree), str(tmp_path / "normal.h5")]) == 0
+    assert main(["diagnose", "--second-opinion", "--model", str(agree), str(tmp_path / "normal.h5")]) == 0
     cap = capsys.readouterr()
     # the symmetric synthetic engine MLP1 learned reads this louder cylinder 1 as slap; the maps
     # of the engine itself do not, and the note says so

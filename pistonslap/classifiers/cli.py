@@ -100,7 +100,7 @@ def level_note(pipe, amplitudes, speed_rpm, load_Nm):
             "mounting, and the calibration (--calibration)")
 
 
-def diagnose_file(pipe, path):
+def diagnose_file(pipe, path, second_opinion: bool = False):
     """Diagnose one recording file with a loaded :class:`DiagnosisPipeline`.
 
     Features are made with the model's stored ``signal_settings`` so they
@@ -111,6 +111,8 @@ def diagnose_file(pipe, path):
     ----------
     pipe : DiagnosisPipeline
     path : str
+    second_opinion : bool
+        Add :func:`map_opinion`'s notes (the crank-window maps' disagreements).
 
     Returns
     -------
@@ -137,7 +139,8 @@ def diagnose_file(pipe, path):
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
     notes += [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"], stroke)] if n]
-    notes += map_opinion(pipe, rec, d, stroke)[1]
+    if second_opinion:
+        notes += map_opinion(pipe, rec, d, stroke)[1]
     return {"recording": str(path), **d}, notes
 
 
@@ -146,7 +149,11 @@ def map_opinion(pipe, rec, diagnosis, stroke=None):
     None, list of notes where it disagrees with MLP1 or the PNN).
 
     The recording's map starts at the TDC its features do (``stroke`` when one
-    was chosen). None and no notes for a model without labelled maps.
+    was chosen). None and no notes for a model without labelled maps. The maps
+    are a nearest-neighbour reading of the training simulations' own block and
+    sensor: on the rig (the training's block) they found 40/40 slap cases with
+    0/21 false alarms; on the explain benchmark's 200 normal-clearance
+    recordings (another block) they read 86 as slap, where MLP1 read 8.
     """
     ref = getattr(pipe, "crank_maps_", None)
     if ref is None or ref.cylinder is None:
@@ -159,17 +166,17 @@ def map_opinion(pipe, rec, diagnosis, stroke=None):
     if diagnosis["slap"] and m.cylinder == 0:
         notes.append(f"slap found by MLP1 (p {diagnosis['p_slap']:.2f}), but the nearest of {where} is a "
                      f"normal one (distance {m.distance_normal:.4g}, the nearest slap map "
-                     f"{m.distance_slap:.4g}): the detection is uncertain")
+                     f"{m.distance_slap:.4g}): second opinion, not the answer")
     elif not diagnosis["slap"] and m.cylinder > 0:
         notes.append(f"no slap found by MLP1 (p {diagnosis['p_slap']:.2f}), but the nearest of {where} "
                      f"holds cylinder {m.cylinder}'s slap (distance {m.distance_slap:.4g}, the nearest "
-                     f"normal map {m.distance_normal:.4g}): a slap may be missed")
+                     f"normal map {m.distance_normal:.4g}): second opinion, not the answer")
     cyl = diagnosis["cylinder"]
     if cyl is not None and m.cylinder > 0 and m.slap_cylinder != int(cyl):
         notes.append(f"cylinder {cyl} located by the PNN, but {where} point to cylinder "
                      f"{m.slap_cylinder} (its nearest slap map at distance {m.distance_slap:.4g}, "
-                     f"another cylinder's at {m.distance_other_cylinder:.4g}): the located cylinder "
-                     "is uncertain")
+                     f"another cylinder's at {m.distance_other_cylinder:.4g}): second opinion, not "
+                     "the answer")
     return m, notes
 
 
@@ -295,7 +302,7 @@ def _diagnose(args) -> int:
     failed = 0
     for path in args.files:
         try:
-            result, notes = diagnose_file(pipe, path)
+            result, notes = diagnose_file(pipe, path, second_opinion=args.second_opinion)
         except PistonslapError as e:
             if len(args.files) == 1:
                 raise
@@ -329,5 +336,10 @@ def register(subparsers):
                         "point to be diagnosed or one the model was trained on (repeat the option "
                         "for several); sets the model's reference gains for this run (never pass "
                         "the files diagnosed)")
+    p.add_argument("--second-opinion", action="store_true",
+                   help="also note where the training recordings' crank-window maps (their nearest "
+                        "one) disagree with MLP1 or the PNN; reliable only on recordings of the "
+                        "training's block and sensor (on normal recordings of another block they "
+                        "read 43 %% as slap, where MLP1 read 4 %%)")
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings (pistonslap HDF5)")
     p.set_defaults(func=_diagnose)
