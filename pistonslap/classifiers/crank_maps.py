@@ -26,7 +26,11 @@ the same simulations, on other features (the whole cycle in five bands, where
 MLP1 and the PNN read harmonics of one band). Leaving each training recording
 out (at an operating point the others of its cylinder and clearance are
 then the other clearance), the nearest map tells slap from normal in 90 of
-100 and names the cylinder in 66 of 72 slap cases.
+100 and names the cylinder in 66 of 72 slap cases; on the virtual rig (the
+training's block) 61 of 61 and 40 of 40. But it is an absolute reading of the
+training's own block and sensor: of the explain benchmark's 200 normal-clearance
+recordings (another block) it called 86 slap, where MLP1 called 8. The stroke
+choice above compares two starts against the same maps and holds there.
 """
 from __future__ import annotations
 
