@@ -51,8 +51,24 @@ def _spec():
     return FeatureSpec()
 
 
+#: engine cycles a map is made from at most (a cycle mean; a 60 s recording at 1500 rpm holds
+#: 750 and took 22 s per map, the first 32 take under a second)
+MAX_MAP_CYCLES = 32
+
+
+def _first_cycles(rec, n_cycles: int):
+    """``rec`` cut to its first ``n_cycles`` engine cycles (plus two revolutions), if longer."""
+    from dataclasses import replace
+    keep_s = (n_cycles + 1) * 120.0 / float(rec.speed_rpm)
+    chans = {k: (replace(c, data=c.data[:int(keep_s * c.fs)]) if c.data.size > keep_s * c.fs else c)
+             for k, c in rec.channels.items()}
+    return replace(rec, channels=chans, truth=None)
+
+
 def crank_band_map(rec, *, other_stroke: bool = False) -> np.ndarray:
     """Log cycle-mean energy per band and crank window of a recording's ``accel``.
+
+    Made from the first :data:`MAX_MAP_CYCLES` engine cycles.
 
     Parameters
     ----------
@@ -67,7 +83,8 @@ def crank_band_map(rec, *, other_stroke: bool = False) -> np.ndarray:
         ln of the mean squared envelope ((m/s^2)^2) in each 10-deg window.
     """
     from ..explain.features import align
-    return np.log(align(rec, _spec(), other_stroke=other_stroke).mean_energy + _TINY)
+    return np.log(align(_first_cycles(rec, MAX_MAP_CYCLES), _spec(), other_stroke=other_stroke).mean_energy
+                  + _TINY)
 
 
 def _distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -162,7 +179,7 @@ class CrankMapReference:
         from ..explain.features import align
         maps, pts = [], []
         for k, rec in enumerate(recordings):
-            a = align(rec, _spec())
+            a = align(_first_cycles(rec, MAX_MAP_CYCLES), _spec())
             if a.firing_method in ("vibration", "assumed"):
                 raise ValueError(f"crank maps: recording {k + 1} does not know its firing TDC "
                                  "(no crank_angle, pressure_1 or cam channel)")
