@@ -200,8 +200,8 @@ def firing_note(method, ambiguity, cylinder, stroke=None):
     with the training recordings' maps (``stroke``, a
     :class:`.crank_maps.StrokeChoice`) has chosen the start by them instead (84
     of those 88 right, 3 of the 4 misses uncertain); the note then says so,
-    and names the twin only when that choice is uncertain. None for pressure or cam, or when nothing was
-    located.
+    and names the twin only when that choice is uncertain. None for pressure
+    or cam, or when nothing was located.
     """
     if method.split(" ")[0] in TOLD_FIRING or cylinder is None:
         return None

@@ -52,7 +52,7 @@ def _spec():
 
 
 #: engine cycles a map is made from at most (a cycle mean; a 60 s recording at 1500 rpm holds
-#: 750 and took 22 s per map, the first 32 take under a second)
+#: 750: 1.5 s per map from all, 0.19 s from the first 32)
 MAX_MAP_CYCLES = 32
 
 
@@ -186,7 +186,7 @@ class CrankMapReference:
             maps.append(np.log(a.mean_energy + _TINY))
             pts.append((round(float(rec.speed_rpm)), round(float(rec.load_Nm), 1)))
             if progress and (k + 1) % 50 == 0:
-                progress(f"stroke maps: {k + 1} recordings")
+                progress(f"crank maps: {k + 1} recordings")
         if not maps:
             raise ValueError("crank maps: no recordings")
         upts, idx = np.unique(np.array(pts, dtype=float), axis=0, return_inverse=True)
@@ -208,7 +208,8 @@ class CrankMapReference:
         """Pick the TDC that starts ``rec``'s cycles (a recording whose firing stroke is guessed)."""
         i = self.nearest_point(rec.speed_rpm, rec.load_Nm)
         ref = self.maps[self.point_index == i]
-        d = [min(_distance(crank_band_map(rec, other_stroke=o), m) for m in ref) for o in (False, True)]
+        maps = [crank_band_map(rec, other_stroke=o) for o in (False, True)]
+        d = [min(_distance(L, m) for m in ref) for L in maps]
         other = d[1] < d[0]
         return StrokeChoice(other=bool(other), distance=min(d), distance_other=max(d),
                             point=(float(self.points[i, 0]), float(self.points[i, 1])))
