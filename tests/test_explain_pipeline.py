@@ -140,6 +140,19 @@ def test_without_pressure_the_model_as_given_tells_the_firing_tdc(env, monkeypat
     assert len(note) == 1 and ": one revolution after the vibration's guess, chi2" in note[0]
     assert wrong["verdict"] == "nothing missing", wrong["mismatch"]
     monkeypatch.setattr(features, "_firing", real)
+    # a once-per-cycle cam pulse at firing TDC tells the stroke without pressure
+    from pistonslap.signal.tacho import firing_pulses, tacho_pulses
+    full = _truth(env, seed=13)
+    tch = full["tacho"]
+    fp = firing_pulses(tacho_pulses(tch.data, tch.fs), tch.fs, pressure=full["pressure_1"].data)
+    t = np.arange(tch.data.size) / tch.fs
+    cam = np.zeros_like(t)
+    for t0 in fp.times_s:
+        cam[(t >= t0) & (t < t0 + 0.0005)] = 5.0
+    rec.channels["cam"] = Channel(cam, tch.fs, "V", "cam")
+    with_cam = _run(env, [rec], ["sensor_resonance", "block_mode"], "with_cam")
+    assert with_cam["alignment"]["firing"] == ["cam"]
+    assert not any("firing TDC" in n for n in with_cam["notes"])
     with_p = _run(env, [_truth(env, seed=13)], ["sensor_resonance", "block_mode"], "with_pressure")
     assert with_p["alignment"]["firing"] == ["pressure"]
     assert not any("firing TDC" in n for n in with_p["notes"])
