@@ -125,7 +125,7 @@ def test_without_pressure_the_model_as_given_tells_the_firing_tdc(env, monkeypat
     rep = _run(env, [rec], ["sensor_resonance", "block_mode"], "no_pressure")
     assert rep["alignment"]["firing"] == ["model as given"]
     note = [n for n in rep["notes"] if "firing TDC told by matching the model as given" in n]
-    assert len(note) == 1 and note[0].startswith("2000 rpm 80 N m, recording 1: no pressure_1")
+    assert len(note) == 1 and note[0].startswith("2000 rpm 80 N m, recording 1: no pressure_1 or cam channel")
     assert ": the vibration's guess, chi2" in note[0] and "UNCERTAIN" not in note[0]
     assert rep["verdict"] == "nothing missing", rep["mismatch"]
     # a wrong guess (cycles starting at the gas-exchange TDC) is put right

@@ -183,6 +183,7 @@ class Problem:
         30 of 40 against 33). A lead under :data:`STROKE_MIN_DCHI2` is called
         uncertain in the note.
         """
+        from dataclasses import replace
         from functools import reduce
         notes = []
         for o, members in enumerate(self._members):
@@ -199,7 +200,7 @@ class Problem:
                 except PistonslapError:
                     g = None
                 n = min(f.n_cycles, g.n_cycles) if g is not None else 0
-                where = f"{self.op_labels[o]}, recording {k + 1}: no pressure_1 channel"
+                where = f"{self.op_labels[o]}, recording {k + 1}: no pressure_1 or cam channel"
                 if n < MIN_RECORDED_CYCLES:
                     feats.append(f)
                     notes.append(f"{where}; the firing TDC is the vibration's guess ({f.notes[0]})")
@@ -218,7 +219,6 @@ class Problem:
                 notes.append(f"{where}; firing TDC told by matching the model as given: {how}, "
                              f"chi2 {min(c_keep, c_other):.1f} against {other:.1f} one revolution "
                              f"off{sure}")
-                from dataclasses import replace
                 feats.append(replace(pick, firing_method="model as given"))
             self.rec_features[o] = reduce(_pooled, feats)
         return notes
