@@ -7,6 +7,7 @@ import sys
 import numpy as np
 
 from ..config import PistonslapError
+from ..signal.tacho import firing_guessed
 from .crank_maps import UNCERTAIN_LEAD
 
 
@@ -129,7 +130,7 @@ def diagnose_file(pipe, path, second_opinion: bool = False):
     settings = pipe.signal_settings or {}
     feats = envelope_features(rec, **settings)
     stroke = None
-    if feats.firing_method not in TOLD_FIRING and getattr(pipe, "crank_maps_", None) is not None:
+    if firing_guessed(feats.firing_method) and getattr(pipe, "crank_maps_", None) is not None:
         stroke = pipe.crank_maps_.choose(rec)
         if stroke.other:
             feats = envelope_features(rec, **settings, other_stroke=True)
@@ -159,8 +160,9 @@ def map_opinion(pipe, rec, diagnosis, stroke=None):
     if ref is None or ref.cylinder is None:
         return None, []
     from .crank_maps import crank_band_map
-    m = ref.match(crank_band_map(rec, other_stroke=bool(stroke is not None and stroke.other)),
-                  rec.speed_rpm, rec.load_Nm)
+    cmap = stroke.crank_map if stroke is not None and stroke.crank_map is not None else \
+        crank_band_map(rec, other_stroke=bool(stroke is not None and stroke.other))
+    m = ref.match(cmap, rec.speed_rpm, rec.load_Nm)
     where = f"the training recordings' crank-window maps at {m.point[0]:g} rpm / {m.point[1]:g} N m"
     notes = []
     if diagnosis["slap"] and m.cylinder == 0:
@@ -180,8 +182,6 @@ def map_opinion(pipe, rec, diagnosis, stroke=None):
     return m, notes
 
 
-#: firing-stroke evidence that tells the stroke (the rest guess it)
-TOLD_FIRING = ("pressure", "cam")
 #: a cylinder's 360-deg twin in an inline four (either firing order, 1-3-4-2 or 1-2-4-3)
 TWIN_CYLINDER = {1: 4, 4: 1, 2: 3, 3: 2}
 
@@ -203,7 +203,7 @@ def firing_note(method, ambiguity, cylinder, stroke=None):
     and names the twin only when that choice is uncertain. None for pressure
     or cam, or when nothing was located.
     """
-    if method.split(" ")[0] in TOLD_FIRING or cylinder is None:
+    if not firing_guessed(method) or cylinder is None:
         return None
     twin = TWIN_CYLINDER.get(int(cylinder))
     alt = f", possibly cylinder {twin} instead" if twin else ""

@@ -114,6 +114,8 @@ class StrokeChoice:
     distance: float
     distance_other: float
     point: tuple
+    #: :func:`crank_band_map` of the recording from the chosen start
+    crank_map: np.ndarray | None = None
 
     @property
     def lead(self) -> float:
@@ -177,10 +179,11 @@ class CrankMapReference:
         ``cylinders``: per recording the cylinder that slaps in it (0: none), optional.
         """
         from ..explain.features import align
+        from ..signal.tacho import firing_guessed
         maps, pts = [], []
         for k, rec in enumerate(recordings):
             a = align(_first_cycles(rec, MAX_MAP_CYCLES), _spec())
-            if a.firing_method in ("vibration", "assumed"):
+            if firing_guessed(a.firing_method):
                 raise ValueError(f"crank maps: recording {k + 1} does not know its firing TDC "
                                  "(no crank_angle, pressure_1 or cam channel)")
             maps.append(np.log(a.mean_energy + _TINY))
@@ -212,7 +215,8 @@ class CrankMapReference:
         d = [min(_distance(L, m) for m in ref) for L in maps]
         other = d[1] < d[0]
         return StrokeChoice(other=bool(other), distance=min(d), distance_other=max(d),
-                            point=(float(self.points[i, 0]), float(self.points[i, 1])))
+                            point=(float(self.points[i, 0]), float(self.points[i, 1])),
+                            crank_map=maps[int(other)])
 
     def match(self, crank_map: np.ndarray, speed_rpm: float, load_Nm: float) -> MapMatch | None:
         """The training maps nearest ``crank_map`` (:func:`crank_band_map` of a recording whose

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..config import PistonslapError
 from ..signal.resample import resample_recording
+from ..signal.tacho import firing_guessed
 from .features import Aligned, FeatureSpec, align
 from .library import Candidate
 from .locate import CompareSettings, Comparison, compare_all
@@ -26,8 +27,6 @@ __all__ = ["Problem", "model_key", "MIN_RECORDED_CYCLES"]
 
 #: complete 720-deg cycles a recording must hold (its scatter is the yardstick)
 MIN_RECORDED_CYCLES = 2
-#: firing-stroke choices that are guesses (no ``pressure_1`` or cam channel to tell them)
-GUESSED_FIRING = ("vibration", "assumed")
 #: chi-square lead (model as given, one stroke against the other) below which the stroke
 #: is called uncertain: a likelihood ratio under e^5 ~ 150
 STROKE_MIN_DCHI2 = 10.0
@@ -188,11 +187,11 @@ class Problem:
         notes = []
         for o, members in enumerate(self._members):
             ref = self.ref_features[o]
-            if ref is None or not any(f.firing_method in GUESSED_FIRING for _, _, f in members):
+            if ref is None or not any(firing_guessed(f.firing_method) for _, _, f in members):
                 continue
             feats = []
             for k, rec, f in members:
-                if f.firing_method not in GUESSED_FIRING:
+                if not firing_guessed(f.firing_method):
                     feats.append(f)
                     continue
                 try:

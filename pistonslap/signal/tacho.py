@@ -17,7 +17,16 @@ from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
 __all__ = ["tacho_pulses", "check_pulses", "regular_pulses", "usable_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
-           "firing_pulses"]
+           "firing_pulses", "GUESSED_FIRING", "firing_guessed"]
+
+#: :attr:`FiringPulses.method` values that guess the firing stroke (no pressure or cam told it)
+GUESSED_FIRING = ("vibration", "assumed")
+
+
+def firing_guessed(method: str) -> bool:
+    """True when a firing-stroke ``method`` (possibly with a suffix, e.g. ``"vibration (other
+    stroke)"``) is a guess rather than read from pressure, a cam or a crank-angle channel."""
+    return str(method).split(" ")[0] in GUESSED_FIRING
 
 
 def tacho_pulses(x, fs: float, threshold: float | None = None, *, hysteresis: float = 0.1) -> np.ndarray:
