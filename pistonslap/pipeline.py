@@ -46,7 +46,7 @@ KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 PIPELINE_SCHEMA = 4
 #: what the report holds; a new value rebuilds reports (not the simulations or the model)
 REPORT_VERSION = 5    # 2: per-case notes on the level; 3: on the operating point; 4: interpolation wording;
-#                       5: second opinion on the cylinder (crank-window maps)
+#                       5: the crank-window maps' second opinion (detection, cylinder)
 MARKER = "run.json"
 
 

@@ -268,7 +268,8 @@ class DiagnosisPipeline(BaseEstimator):
         Crank-window maps of the training recordings (:mod:`.crank_maps`), set by
         the main job after ``fit`` (``fit`` sees features, not recordings) and
         saved with the model: ``pistonslap diagnose`` tells the firing TDC of
-        a recording without pressure or cam by them.
+        a recording without pressure or cam by them, and the main job's report
+        gives their second opinion on detection and cylinder.
     """
 
     def __init__(self, detector=None, locator=None, rater=None,
