@@ -230,6 +230,12 @@ def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path,
             "the vibration's guess") in out["maps"][1]
     with pytest.raises(ValueError, match="does not know its firing TDC"):
         CrankMapReference.from_recordings([rec])
+    # a stated speed 8 % off the tacho's: diagnosed (with notes), the vibration's guess kept
+    rec.speed_rpm = 1620.0
+    rec.write(tmp_path / "speed_off.h5")
+    assert main(["diagnose", "--model", str(with_maps), str(tmp_path / "speed_off.h5")]) == 0
+    err = capsys.readouterr().err
+    assert "the firing TDC stays the vibration's guess: the recording's crank-window maps could not" in err
 
     # the maps' second opinion: labelled maps, saved and loaded with the model
     labels = [c if r > 1 else 0 for s_ in (1500.0, 3000.0) for q in (50.0, 110.0)

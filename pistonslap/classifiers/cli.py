@@ -129,17 +129,22 @@ def diagnose_file(pipe, path, second_opinion: bool = False):
     rec = Recording.read(path)
     settings = pipe.signal_settings or {}
     feats = envelope_features(rec, **settings)
-    stroke = None
+    stroke, pre = None, []
     if firing_guessed(feats.firing_method) and getattr(pipe, "crank_maps_", None) is not None:
-        stroke = pipe.crank_maps_.choose(rec)
-        if stroke.other:
+        try:
+            stroke = pipe.crank_maps_.choose(rec)
+        except PistonslapError as e:   # e.g. a stated speed off the tacho's: the guess stands
+            pre.append(f"the firing TDC stays the vibration's guess: the recording's crank-window "
+                       f"maps could not be made ({e})")
+        if stroke is not None and stroke.other:
             feats = envelope_features(rec, **settings, other_stroke=True)
     try:
         d = pipe.diagnose(feats.amplitude, feats.phase_deg, rec.speed_rpm, rec.load_Nm)[0]
     except ValueError as e:  # e.g. features unlike training
         raise ModelError(f"{path}: cannot diagnose with this model: {e}") from None
     notes = list(feats.notes) + model_notes(pipe, feats.amplitude, rec.speed_rpm, rec.load_Nm, d)
-    notes += [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"], stroke)] if n]
+    notes += pre + [n for n in [firing_note(feats.firing_method, feats.ambiguity, d["cylinder"], stroke)]
+                    if n]
     if second_opinion:
         notes += map_opinion(pipe, rec, d, stroke)[1]
     return {"recording": str(path), **d}, notes
@@ -160,8 +165,11 @@ def map_opinion(pipe, rec, diagnosis, stroke=None):
     if ref is None or ref.cylinder is None:
         return None, []
     from .crank_maps import crank_band_map
-    cmap = stroke.crank_map if stroke is not None and stroke.crank_map is not None else \
-        crank_band_map(rec, other_stroke=bool(stroke is not None and stroke.other))
+    try:
+        cmap = stroke.crank_map if stroke is not None and stroke.crank_map is not None else \
+            crank_band_map(rec, other_stroke=bool(stroke is not None and stroke.other))
+    except PistonslapError:      # e.g. a stated speed off the tacho's: no second opinion
+        return None, []
     m = ref.match(cmap, rec.speed_rpm, rec.load_Nm)
     where = f"the training recordings' crank-window maps at {m.point[0]:g} rpm / {m.point[1]:g} N m"
     notes = []

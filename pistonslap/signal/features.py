@@ -23,7 +23,7 @@ from ._checks import SignalError, check_band, check_int
 from .angular import angular_resample, synchronous_average
 from .envelope import DEFAULT_BAND_HZ, bandpass, squared_envelope
 from .harmonics import two_cycle_harmonics
-from .tacho import firing_pulses, speed_from_pulses, usable_pulses
+from .tacho import firing_pulses, pulse_rate_hint, speed_from_pulses, usable_pulses
 from .quality import vibration_notes
 
 __all__ = ["EnvelopeFeatures", "envelope_features", "FIRING_METHODS"]
@@ -228,7 +228,7 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
     nominal = float(getattr(rec, "speed_rpm", rpm))
     if nominal > 0 and abs(rpm / nominal - 1) > 0.05:
         notes.append(f"tacho speed {rpm:.1f} rpm differs from the recording's nominal "
-                     f"{nominal:.1f} rpm by more than 5%")
+                     f"{nominal:.1f} rpm by more than 5%" + pulse_rate_hint(rpm / nominal))
     return EnvelopeFeatures(crank_deg=ang.crank_deg, cycles=ang.cycles, mean=mean, std=std,
                             amplitude=amp, phase_deg=ph, amplitude_cycles=amp_c, phase_cycles=ph_c,
                             speed_rpm=rpm, firing_method=fp.method, ambiguity=fp.ambiguity,

@@ -17,7 +17,7 @@ from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
 __all__ = ["tacho_pulses", "check_pulses", "regular_pulses", "usable_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
-           "firing_pulses", "GUESSED_FIRING", "firing_guessed"]
+           "firing_pulses", "GUESSED_FIRING", "firing_guessed", "pulse_rate_hint"]
 
 #: :attr:`FiringPulses.method` values that guess the firing stroke (no pressure or cam told it)
 GUESSED_FIRING = ("vibration", "assumed")
@@ -235,8 +235,25 @@ def check_stated_speed(times_s, speed_rpm: float, *, rel_tol: float = 0.05, puls
     if not abs(mean / float(speed_rpm) - 1.0) <= rel_tol:
         raise SignalError(f"speed_rpm = {float(speed_rpm):g} but the tacho reads {mean:.1f} rpm "
                           f"(mean over {np.asarray(times_s).size - 1} revolutions); allowed: within "
-                          f"{rel_tol:.0%} of the tacho (fix the file's speed_rpm or its tacho channel)")
+                          f"{rel_tol:.0%} of the tacho (fix the file's speed_rpm or its tacho channel)"
+                          + pulse_rate_hint(mean / float(speed_rpm)))
     return mean
+
+
+def pulse_rate_hint(ratio: float) -> str:
+    """A hint when the tacho's speed is half or twice the stated one (within 10 %), else "".
+
+    The format's tacho gives one pulse per revolution; a camshaft sensor gives
+    one per engine cycle (half the speed), a two-tooth wheel two per revolution.
+    """
+    if abs(ratio - 0.5) <= 0.05:
+        return ("; it reads half the stated speed: one pulse per engine cycle (a camshaft sensor)? "
+                "The tacho must give one per revolution at cylinder-1 TDC; a once-per-cycle pulse "
+                "at firing TDC belongs in a 'cam' channel beside it")
+    if abs(ratio - 2.0) <= 0.2:
+        return ("; it reads twice the stated speed: two pulses per revolution? The tacho must give "
+                "one per revolution at cylinder-1 TDC")
+    return ""
 
 
 @dataclass(frozen=True)
