@@ -154,3 +154,16 @@ def test_a_dropped_tacho_pulse_costs_its_cycles_not_the_recording():
     assert f.cycles.shape[0] < clean.cycles.shape[0]
     # the cycles kept are the clean recording's own: the first harmonics agree closely
     np.testing.assert_allclose(f.amplitude[:4], clean.amplitude[:4], rtol=0.15)
+
+
+def test_a_tacho_at_half_or_twice_the_stated_speed_is_named():
+    from pistonslap.signal.tacho import check_stated_speed
+    per_rev = np.arange(20) * 0.03          # 2000 rpm
+    assert check_stated_speed(per_rev, 2000.0) == pytest.approx(2000.0)
+    with pytest.raises(SignalError, match="half the stated speed: one pulse per engine cycle"):
+        check_stated_speed(per_rev[::2], 2000.0)
+    with pytest.raises(SignalError, match="twice the stated speed: two pulses per revolution"):
+        check_stated_speed(np.arange(40) * 0.015, 2000.0)
+    with pytest.raises(SignalError) as e:
+        check_stated_speed(per_rev, 2300.0)          # just off: no hint
+    assert "half" not in str(e.value) and "twice" not in str(e.value)
