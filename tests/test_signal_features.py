@@ -167,3 +167,36 @@ def test_a_tacho_at_half_or_twice_the_stated_speed_is_named():
     with pytest.raises(SignalError) as e:
         check_stated_speed(per_rev, 2300.0)          # just off: no hint
     assert "half" not in str(e.value) and "twice" not in str(e.value)
+
+
+def test_a_pressure_channel_at_another_rate_or_shorter_still_tells_the_stroke():
+    import dataclasses
+
+    from scipy.signal import resample_poly
+    rec = synthetic_recording(2000.0, duration_s=0.5, bursts=[(40.0, 3.0), (400.0, 1.0)],
+                              noise_std=0.3, pressure=True, seed=3, load_Nm=80.0)
+    ref = envelope_features(rec)
+    assert ref.firing_method == "pressure"
+    a, t, p = rec["accel"], rec["tacho"], rec["pressure_1"]
+    # pressure at half the rate, vibration and tacho one sample shorter than it once resampled
+    slow = dataclasses.replace(rec, channels={
+        "accel": dataclasses.replace(a, data=a.data[:-1]), "tacho": dataclasses.replace(t, data=t.data[:-1]),
+        "pressure_1": dataclasses.replace(p, data=resample_poly(p.data, 1, 2), fs=p.fs / 2)})
+    f = envelope_features(slow, fs_hz=a.fs)
+    assert f.firing_method == "pressure"
+    np.testing.assert_allclose(f.phase_deg[:6], ref.phase_deg[:6], atol=1.0)
+    # pressure over the first 40 % of the run only
+    short = dataclasses.replace(rec, channels={**rec.channels, "pressure_1": dataclasses.replace(
+        p, data=p.data[:int(0.4 * p.data.size)])})
+    f = envelope_features(short)
+    np.testing.assert_allclose(f.amplitude, ref.amplitude)
+    np.testing.assert_allclose(f.phase_deg, ref.phase_deg)
+    # too short to tell, and a tacho that does not cover the vibration: named
+    tiny = dataclasses.replace(rec, channels={**rec.channels, "pressure_1": dataclasses.replace(
+        p, data=p.data[:int(0.02 * p.fs)])})
+    with pytest.raises(SignalError, match=r"pressure_1: 512 samples cover 0 tacho pulse\(s\); need at least 3"):
+        envelope_features(tiny)
+    cut = dataclasses.replace(rec, channels={**rec.channels, "tacho": dataclasses.replace(
+        t, data=t.data[:-100])})
+    with pytest.raises(SignalError, match="channels differ in length accel=12800, tacho=12700"):
+        envelope_features(cut)

@@ -239,7 +239,8 @@ def align(rec, spec: FeatureSpec | None = None, *, other_stroke: bool = False) -
         p = np.asarray(rec["pressure_1"].data, float)
         if m and p.size + 2 * m == x.size:
             p = np.concatenate([p[-m:], p, p[:m]])
-        if p.size == x.size:
+        # a sample or two apart (channels resampled from other rates): the same span
+        if abs(p.size - x.size) <= max(2, 1e-3 * x.size):
             p_c = map_coordinates(p, coords, order=1, mode="nearest").reshape(n_c, spc)
             p_peak, p_deg = pressure_peaks(p_c, crank_deg)
     return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,

@@ -111,16 +111,32 @@ class EnvelopeFeatures:
         return out
 
 
+#: samples (relative) by which vibration and tacho may differ in length and be cut to the
+#: shorter: rounding when channels at other rates are resampled to one
+LENGTH_TOLERANCE = 1e-3
+
+
 def _same_fs(rec, names):
     fs = {n: float(rec[n].fs) for n in names}
     if len(set(fs.values())) > 1:
         raise SignalError("fs mismatch between channels " + ", ".join(f"{n}={v:g} Hz" for n, v in fs.items())
                           + "; resample them to one rate first")
-    sizes = {n: rec[n].data.size for n in names}
-    if len(set(sizes.values())) > 1:
-        raise SignalError("channels differ in length " + ", ".join(f"{n}={v}" for n, v in sizes.items())
-                          + "; they must cover the same samples")
     return fs[names[0]]
+
+
+def _common_span(rec, channel: str):
+    """The vibration and tacho samples over the span both cover (both start at t = 0).
+
+    They are used sample by sample together, so they must cover the same span; a
+    difference of a sample or two (resampling channels recorded at other rates
+    rounds their lengths) is cut off the longer one's end.
+    """
+    x, t = rec[channel].data, rec["tacho"].data
+    n = min(x.size, t.size)
+    if max(x.size, t.size) - n > max(2, LENGTH_TOLERANCE * n):
+        raise SignalError(f"channels differ in length {channel}={x.size}, tacho={t.size}; they must "
+                          "cover the same samples")
+    return x[:n], t[:n]
 
 
 def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 1440,
@@ -197,17 +213,23 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
     names = [channel, "tacho"] + ([evidence] if evidence else [])
     fs = _same_fs(rec, names)
     band = check_band(band_hz, fs)
+    x, tacho = _common_span(rec, channel)
 
-    pulses = usable_pulses(rec["tacho"].data, fs, quality)
+    pulses = usable_pulses(tacho, fs, quality)
     if pulses.size < 5:
         raise SignalError(f"tacho: {pulses.size} pulse(s); need at least 5 (two 720-deg cycles)")
     kw = {}
-    if method == "pressure":
-        kw["pressure"] = rec["pressure_1"].data
-    elif method == "cam":
-        kw["cam"] = rec["cam"].data
+    if evidence:
+        # the evidence may cover less (or more) of the run than the vibration (e.g. a combustion
+        # analyser's pressure): it tells the stroke from the pulses it covers
+        e = rec[evidence].data
+        covered = int(np.sum(pulses < (e.size - 1) / fs))
+        if covered < 3:
+            raise SignalError(f"{evidence}: {e.size} samples cover {covered} tacho pulse(s); need at "
+                              f"least 3 (one 720-deg cycle) to tell the firing TDC")
+        kw[method] = e
     elif method == "vibration":
-        kw["vibration"] = acc.data
+        kw["vibration"] = x
         kw["band_hz"] = band
     fp = firing_pulses(pulses, fs, **kw)
     if other_stroke:
@@ -215,7 +237,7 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         fp = replace(fp, times_s=fp.all_pulses_s[1::2].copy(), all_pulses_s=fp.all_pulses_s[1:].copy(),
                      parity=1 - fp.parity, method=fp.method + " (other stroke)")
 
-    env2 = squared_envelope(bandpass(acc.data, fs, band, order))
+    env2 = squared_envelope(bandpass(x, fs, band, order))
     if not (np.isfinite(tacho_offset_deg) and -360 < tacho_offset_deg < 360):
         raise ConfigError("tacho_offset_deg", tacho_offset_deg, "a crank angle in (-360, 360) deg")
     ang = angular_resample(env2, fs, fp.all_pulses_s, spc, pulses_per_cycle=2, min_cycles=2,
