@@ -157,9 +157,10 @@ def map_opinion(pipe, rec, diagnosis, stroke=None):
     The recording's map starts at the TDC its features do (``stroke`` when one
     was chosen). None and no notes for a model without labelled maps. The maps
     are a nearest-neighbour reading of the training simulations' own block and
-    sensor: on the rig (the training's block) they found 40/40 slap cases with
-    0/21 false alarms; on the explain benchmark's 200 normal-clearance
-    recordings (another block) they read 86 as slap, where MLP1 read 8.
+    sensor: on the rig (the training's mesh, walls 11-13 % off) they found 40/40
+    slap cases with 0/21 false alarms; on the explain benchmark's 200
+    normal-clearance recordings (a block modelled otherwise: first-order mesh,
+    6 kHz reduction) they read 86 as slap, where MLP1 read 8.
     """
     ref = getattr(pipe, "crank_maps_", None)
     if ref is None or ref.cylinder is None:
@@ -347,7 +348,7 @@ def register(subparsers):
     p.add_argument("--second-opinion", action="store_true",
                    help="also note where the training recordings' crank-window maps (their nearest "
                         "one) disagree with MLP1 or the PNN; reliable only on recordings of the "
-                        "training's block and sensor (on normal recordings of another block they "
+                        "training's block and sensor (on normal recordings of a block modelled otherwise they "
                         "read 43 %% as slap, where MLP1 read 4 %%)")
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings (pistonslap HDF5)")
     p.set_defaults(func=_diagnose)

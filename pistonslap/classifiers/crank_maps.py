@@ -16,7 +16,7 @@ nearest training map is nearer wins (:meth:`CrankMapReference.choose`).
 Measured with pressure removed and the default run's 100 training maps
 (session 16): the virtual rig's 88 recordings 84 right (the vibration's guess
 77), 24 at untrained operating points 24 (23), the explain benchmark's 200
-(another block, other physics) 193 (170); 10 of the 11 wrong had a lead under
+(a block modelled otherwise, other physics) 193 (170); 10 of the 11 wrong had a lead under
 :data:`UNCERTAIN_LEAD`.
 
 **A second opinion on the diagnosis.** Whether the nearest map holds slap,
@@ -27,9 +27,10 @@ MLP1 and the PNN read harmonics of one band). Leaving each training recording
 out (at an operating point the others of its cylinder and clearance are
 then the other clearance), the nearest map tells slap from normal in 90 of
 100 and names the cylinder in 66 of 72 slap cases; on the virtual rig (the
-training's block) 61 of 61 and 40 of 40. But it is an absolute reading of the
-training's own block and sensor: of the explain benchmark's 200 normal-clearance
-recordings (another block) it called 86 slap, where MLP1 called 8. The stroke
+training's mesh, walls 11-13 % off) 61 of 61 and 40 of 40. But it is an absolute
+reading of the training's own block and sensor: of the explain benchmark's 200
+normal-clearance recordings (a block modelled otherwise: first-order mesh, 6 kHz
+reduction) it called 86 slap, where MLP1 called 8. The stroke
 choice above compares two starts against the same maps and holds there.
 """
 from __future__ import annotations
