@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from ..config import ConfigError, PistonslapError
+from ..signal.features import same_span
 from ..signal.quality import vibration_notes
 
 __all__ = ["FeatureSpec", "Aligned", "align", "pressure_peaks", "DEFAULT_BANDS_HZ"]
@@ -240,7 +241,7 @@ def align(rec, spec: FeatureSpec | None = None, *, other_stroke: bool = False) -
         if m and p.size + 2 * m == x.size:
             p = np.concatenate([p[-m:], p, p[:m]])
         # a sample or two apart (channels resampled from other rates): the same span
-        if abs(p.size - x.size) <= max(2, 1e-3 * x.size):
+        if same_span(p.size, x.size):
             p_c = map_coordinates(p, coords, order=1, mode="nearest").reshape(n_c, spc)
             p_peak, p_deg = pressure_peaks(p_c, crank_deg)
     return Aligned(bands_hz=np.array(bands), window_edges_deg=spec.window_edges_deg,

@@ -116,6 +116,12 @@ class EnvelopeFeatures:
 LENGTH_TOLERANCE = 1e-3
 
 
+def same_span(n_a: int, n_b: int) -> bool:
+    """True when two channels of ``n_a`` and ``n_b`` samples (one fs, from t = 0) cover the same
+    span up to resampling's rounding (:data:`LENGTH_TOLERANCE`, at least two samples)."""
+    return abs(int(n_a) - int(n_b)) <= max(2, LENGTH_TOLERANCE * min(n_a, n_b))
+
+
 def _same_fs(rec, names):
     fs = {n: float(rec[n].fs) for n in names}
     if len(set(fs.values())) > 1:
@@ -133,7 +139,7 @@ def _common_span(rec, channel: str):
     """
     x, t = rec[channel].data, rec["tacho"].data
     n = min(x.size, t.size)
-    if max(x.size, t.size) - n > max(2, LENGTH_TOLERANCE * n):
+    if not same_span(x.size, t.size):
         raise SignalError(f"channels differ in length {channel}={x.size}, tacho={t.size}; they must "
                           "cover the same samples")
     return x[:n], t[:n]
