@@ -126,29 +126,62 @@ def test_tacho_offset_is_taken_out(offset):
         envelope_features(rec, tacho_offset_deg=400.0)
 
 
+def test_isolated_missing_and_spurious_tacho_pulses_are_repaired():
+    from pistonslap.signal.tacho import bridge_pulses, regular_pulses
+    t = np.arange(20) * 0.03 * (1 + 0.002 * np.arange(20))    # speeding up slightly
+    kept, note = regular_pulses(t)
+    assert note is None and np.array_equal(kept, t)
+    for gone in ([6], [6, 7], [3, 9, 15]):                     # dropouts, one and two in a row
+        kept, note = regular_pulses(np.delete(t, gone))
+        np.testing.assert_allclose(kept, t, atol=1e-5)          # placed by the graded intervals
+        assert f"{len(gone)} missing tacho pulse(s) filled in" in note
+    for glitch in (0.435, t[5] + 0.0005, t[5] - 0.0005):       # mid-interval; a double trigger either side
+        kept, note = regular_pulses(np.sort(np.r_[t, glitch]))
+        np.testing.assert_allclose(kept, t, atol=1e-12)
+        assert "1 spurious tacho pulse(s) dropped" in note
+    # no repair without regular intervals either side: a gap at the very start stays a break
+    assert bridge_pulses(np.delete(t, 1)) == (pytest.approx(np.delete(t, 1)), None)
+
+
 def test_regular_pulses_keeps_the_longest_clean_run():
     from pistonslap.signal.tacho import regular_pulses
     t = np.arange(20) * 0.03
-    kept, note = regular_pulses(t)
-    assert note is None and np.array_equal(kept, t)
-    missing = np.delete(t, 6)                 # a dropout: runs of 6 and 13 pulses
+    missing = np.delete(t, 1)                 # a dropout at the start: nothing to place it by
     kept, note = regular_pulses(missing)
-    assert np.array_equal(kept, t[7:]) and "6 of 19 pulses left out" in note
-    extra = np.sort(np.r_[t, 0.435])          # a glitch between pulses 14 and 15
-    kept, note = regular_pulses(extra)
-    assert np.array_equal(kept, t[:15]) and "missing or spurious" in note
+    assert np.array_equal(kept, t[2:]) and "1 of 19 pulses left out" in note
+    step = np.r_[t[:13], t[12] + 0.017 * np.arange(1, 8)]     # a speed step no engine makes
+    kept, note = regular_pulses(step)
+    assert np.array_equal(kept, t[:13]) and "missing or spurious" in note
     with pytest.raises(SignalError, match="missing or spurious"):
-        regular_pulses(np.delete(t, [3, 7, 11, 15]))   # no run of 5 regular pulses
+        regular_pulses(np.cumsum([0.03, 0.012] * 10))   # a chattering line: no run of 5 regular pulses
 
 
-def test_a_dropped_tacho_pulse_costs_its_cycles_not_the_recording():
+def test_a_dropped_tacho_pulse_is_filled_in_and_a_gap_costs_its_cycles_not_the_recording():
     from pistonslap.signal.tacho import tacho_pulses
     rec = synthetic_recording(2000.0, 1.0, bursts=[(15.0, 4.0)], noise_std=0.5, cam=True, seed=5)
     clean = envelope_features(rec)
     ch = rec["tacho"]
+    data = ch.data.copy()
     p = tacho_pulses(ch.data, ch.fs)
-    k = int(round(p[-4] * ch.fs))             # blank a pulse near the end: its cycles go
+    k = int(round(p[-4] * ch.fs))             # blank one pulse near the end: filled in
     ch.data[k - int(0.002 * ch.fs):k + int(0.010 * ch.fs)] = ch.data.min()   # the whole pulse
+    f = envelope_features(rec)
+    assert any("1 missing tacho pulse(s) filled in" in n for n in f.notes)
+    assert f.cycles.shape[0] == clean.cycles.shape[0]
+    np.testing.assert_allclose(f.amplitude[:4], clean.amplitude[:4], rtol=0.02)
+    # a rig-length recording (three cycles): one pulse missing mid-run used to stop it
+    short = synthetic_recording(2000.0, 0.25, bursts=[(15.0, 4.0)], noise_std=0.5, cam=True, seed=5)
+    ref = envelope_features(short)
+    sc = short["tacho"]
+    k = int(round(tacho_pulses(sc.data, sc.fs)[3] * sc.fs))
+    sc.data[k - int(0.002 * sc.fs):k + int(0.010 * sc.fs)] = sc.data.min()
+    g = envelope_features(short)
+    assert g.cycles.shape[0] == ref.cycles.shape[0] >= 3
+    np.testing.assert_allclose(g.amplitude[:4], ref.amplitude[:4], rtol=0.02)
+    ch.data[:] = data                         # four pulses in a row: a gap, its cycles go
+    for q in p[-6:-2]:
+        k = int(round(q * ch.fs))
+        ch.data[k - int(0.002 * ch.fs):k + int(0.010 * ch.fs)] = ch.data.min()
     f = envelope_features(rec)
     assert any("pulses left out" in n for n in f.notes)
     assert f.cycles.shape[0] < clean.cycles.shape[0]

@@ -16,7 +16,7 @@ import numpy as np
 from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
-__all__ = ["tacho_pulses", "check_pulses", "regular_pulses", "usable_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
+__all__ = ["tacho_pulses", "check_pulses", "bridge_pulses", "regular_pulses", "usable_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
            "firing_pulses", "GUESSED_FIRING", "firing_guessed", "pulse_rate_hint"]
 
 #: :attr:`FiringPulses.method` values that guess the firing stroke (no pressure or cam told it)
@@ -135,14 +135,103 @@ def check_pulses(times_s, *, max_jump: float = 0.5, name: str = "tacho") -> np.n
     return t
 
 
+def _flanking_mean(dt: np.ndarray, before: int, after: int, tol: float) -> float | None:
+    """Mean of intervals ``dt[before]`` and ``dt[after]`` when both exist and agree within
+    ``tol``; None otherwise (no basis for repairing what lies between them)."""
+    if before < 0 or after >= dt.size:
+        return None
+    a, b = dt[before], dt[after]
+    return float(0.5 * (a + b)) if abs(a - b) <= tol * min(a, b) else None
+
+
+def _split_deviation(dt: np.ndarray, k: int, tol: float) -> float | None:
+    """How far ``dt[k] + dt[k + 1]`` is from the intervals either side (relative), when
+    it is within ``tol`` of them (one interval split by a spurious pulse); else None."""
+    if k + 1 >= dt.size:
+        return None
+    m = _flanking_mean(dt, k - 1, k + 2, tol)
+    if m is None:
+        return None
+    dev = abs((dt[k] + dt[k + 1]) / m - 1.0)
+    return dev if dev <= tol else None
+
+
+def bridge_pulses(times_s, *, tol: float = 0.15) -> tuple[np.ndarray, str | None]:
+    """Fill in isolated missing pulses and drop isolated spurious ones.
+
+    A proximity probe that misses a pulse leaves one interval about two (or
+    three) times its neighbours'; a glitch on the line splits one interval in
+    two. Only where the intervals either side agree (within ``tol``) is a
+    repair made: an interval ``n`` = 2 or 3 times their mean (within
+    ``n * tol``) gets ``n - 1`` pulses, spaced graded from the interval before
+    to the one after (a steady speed trend carries through); two intervals
+    summing to their mean (within ``tol``) lose the pulse between them.
+    Anything else (a gap at either end, a speed step, a noisy line) is left
+    for :func:`regular_pulses`.
+
+    Parameters
+    ----------
+    times_s : array_like, shape (n,)
+        Pulse times (s), strictly increasing.
+    tol : float
+        Relative tolerance of the interval tests.
+
+    Returns
+    -------
+    times : ndarray, shape (m,)
+        The pulses with the repairs made (the input when none was needed).
+    note : str or None
+        Which pulses were filled in or dropped, and where; None when none.
+    """
+    t = np.asarray(times_s, dtype=float).ravel()
+    if t.size < 4 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        return t, None
+    filled, dropped = [], []
+    k = 0
+    while k < t.size - 1:                   # after a repair, look again from the interval before
+        dt = np.diff(t)
+        dev = _split_deviation(dt, k, tol)
+        if dev is not None:
+            nxt = _split_deviation(dt, k + 1, tol)
+            if nxt is not None and nxt < dev:
+                k += 1                      # a glitch just after a pulse: drop the glitch
+            dropped.append(float(t[k + 1]))
+            t = np.delete(t, k + 1)
+            k = max(k - 1, 0)
+            continue
+        m = _flanking_mean(dt, k - 1, k + 1, tol)
+        n = int(round(dt[k] / m)) if m is not None else 0
+        if n in (2, 3) and abs(dt[k] / m - n) <= n * tol:
+            d = dt[k - 1] + (dt[k + 1] - dt[k - 1]) * np.arange(1, n + 1) / (n + 1)
+            new = t[k] + np.cumsum(d * dt[k] / d.sum())[:-1]
+            t = np.insert(t, k + 1, new)
+            filled.extend(float(x) for x in new)
+            k = max(k - 1, 0)
+            continue
+        k += 1
+
+    def listed(xs):
+        return ", ".join(f"{x:.4f}" for x in xs[:5]) + (", ..." if len(xs) > 5 else "")
+
+    parts = []
+    if filled:
+        parts.append(f"{len(filled)} missing tacho pulse(s) filled in at t={listed(filled)} s "
+                     "(an interval 2-3 times the ones either side)")
+    if dropped:
+        parts.append(f"{len(dropped)} spurious tacho pulse(s) dropped at t={listed(dropped)} s "
+                     "(two intervals summing to the ones either side)")
+    return t, "; ".join(parts) or None
+
+
 def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
                    name: str = "tacho") -> tuple[np.ndarray, str | None]:
-    """The longest run of regularly spaced pulses, and a note when pulses were left out.
+    """Regularly spaced pulses, and a note when pulses were filled in or left out.
 
-    A long recording with one missing or spurious pulse (a dropout, a glitch
-    on the line) need not be lost: the cycles on either side of it are sound.
-    Intervals whose ratio to the previous one exceeds ``1 + max_jump`` either
-    way break the pulse train (as in :func:`check_pulses`); the longest
+    A recording with a missing or spurious pulse (a dropout, a glitch on the
+    line) need not be lost: an isolated one is repaired first
+    (:func:`bridge_pulses`); past what that repairs, the cycles on either side
+    of a break are still sound. Intervals whose ratio to the previous one
+    exceeds ``1 + max_jump`` either way break the pulse train (as in :func:`check_pulses`); the longest
     unbroken run is kept.
 
     Parameters
@@ -177,6 +266,12 @@ def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
         first_error = err
     if t.size < 3 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise first_error
+    t, bridged = bridge_pulses(t)
+    if bridged:
+        try:
+            return check_pulses(t, max_jump=max_jump, name=name), bridged
+        except SignalError:
+            pass
     dt = np.diff(t)
     breaks = _interval_breaks(dt, max_jump)
     starts = np.concatenate(([0], breaks))          # runs of intervals [start, stop)
@@ -186,7 +281,8 @@ def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
     if b - a + 1 < min_pulses:
         raise first_error
     kept = t[a:b + 1]
-    return kept, (f"{first_error} - {t.size - kept.size} of {t.size} pulses left out: using the "
+    return kept, ((bridged + "; " if bridged else "") +
+                  f"{first_error} - {t.size - kept.size} of {t.size} pulses left out: using the "
                   f"{kept.size} regular pulses from t={kept[0]:.4f} s to t={kept[-1]:.4f} s")
 
 
