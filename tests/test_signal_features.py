@@ -233,3 +233,14 @@ def test_a_pressure_channel_at_another_rate_or_shorter_still_tells_the_stroke():
         t, data=t.data[:-100])})
     with pytest.raises(SignalError, match="channels differ in length accel=12800, tacho=12700"):
         envelope_features(cut)
+
+
+def test_a_run_up_is_noted_as_not_a_steady_operating_point():
+    from pistonslap.signal.tacho import unsteady_speed_note
+    steady = envelope_features(synthetic_recording(2000.0, 2.0, slope_rpm_per_s=20.0, seed=1))
+    assert not any("not steady" in n for n in steady.notes)
+    runup = envelope_features(synthetic_recording(2000.0, 2.0, slope_rpm_per_s=300.0, seed=1))
+    note = next(n for n in runup.notes if "not steady" in n)
+    assert "rising" in note and "2015-2580 rpm" in note
+    t = np.cumsum(np.full(12, 0.03))
+    assert unsteady_speed_note(t) is None and "falling" in unsteady_speed_note(t * (1 + 0.01 * np.arange(12)))

@@ -16,7 +16,8 @@ import numpy as np
 from ..config import ConfigError
 from ._checks import SignalError, as_signal, check_fs
 
-__all__ = ["tacho_pulses", "check_pulses", "bridge_pulses", "regular_pulses", "usable_pulses", "speed_from_pulses", "check_stated_speed", "FiringPulses",
+__all__ = ["tacho_pulses", "check_pulses", "bridge_pulses", "regular_pulses", "usable_pulses",
+           "unsteady_speed_note", "STEADY_SPEED_SPREAD", "speed_from_pulses", "check_stated_speed", "FiringPulses",
            "firing_pulses", "GUESSED_FIRING", "firing_guessed", "pulse_rate_hint"]
 
 #: :attr:`FiringPulses.method` values that guess the firing stroke (no pressure or cam told it)
@@ -293,9 +294,36 @@ def usable_pulses(x, fs: float, notes: list | None = None) -> np.ndarray:
     pulses = tacho_pulses(x, fs)
     if pulses.size >= 5:
         pulses, note = regular_pulses(pulses)
-        if note and notes is not None:
-            notes.append(note)
+        for n in (note, unsteady_speed_note(pulses)):
+            if n and notes is not None:
+                notes.append(n)
     return pulses
+
+
+#: Largest spread of the per-cycle mean speed (max - min over the mean) read as a steady point
+STEADY_SPEED_SPREAD = 0.05
+
+
+def unsteady_speed_note(times_s, max_spread: float = STEADY_SPEED_SPREAD) -> str | None:
+    """A note when the speed is not steady over the recording, else None.
+
+    The signal chain averages cycles and compares them with a model (or
+    networks) at one operating point; a run-up or run-down, or a governor
+    hunting, mixes operating points. The per-cycle mean speed (two pulses of a
+    once-per-revolution tacho) is compared across the recording: a spread
+    (max - min over the mean) above ``max_spread`` is noted.
+    """
+    t = np.asarray(times_s, dtype=float).ravel()
+    if t.size < 5:
+        return None
+    rpm = 120.0 / (t[2::2] - t[:-2:2])
+    spread = float((rpm.max() - rpm.min()) / rpm.mean())
+    if spread <= max_spread:
+        return None
+    trend = "rising" if rpm[-1] > rpm[0] else "falling"
+    return (f"speed not steady: the cycle mean speed ranges {rpm.min():.0f}-{rpm.max():.0f} rpm "
+            f"({spread:.0%} of its mean, {trend} overall; a steady point is within "
+            f"{max_spread:.0%}): cycles at different operating points are averaged together")
 
 
 def speed_from_pulses(times_s, pulses_per_rev: int = 1):
