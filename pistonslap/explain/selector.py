@@ -58,6 +58,12 @@ from .problem import Problem
 __all__ = ["SelectorSettings", "FitResult", "Selector"]
 
 
+def _resonance(cand) -> bool:
+    """A post-simulation resonance (frequency x damping [x coupling]), screened on its own
+    grid; other filters (e.g. ``tdc_offset``) are screened like one-parameter physics."""
+    return any(p.name == "frequency_hz" for p in cand.parameters)
+
+
 @dataclass(frozen=True)
 class SelectorSettings:
     max_terms: int = 2
@@ -787,7 +793,7 @@ class Selector:
         for name, cand in self.p.library.items():
             if name in exclude or name in current.model:
                 continue
-            if cand.kind == "filter":
+            if cand.kind == "filter" and _resonance(cand):
                 grid = self._filter_grid(cand, current.model)
                 models = [{**current.model, name: g} for g in grid]
                 comps = self.p.compare(models, self.ops, f"screen {name}")
