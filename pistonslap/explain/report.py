@@ -5,8 +5,9 @@ Files in the output folder (all written atomically):
 - ``report.json``: found / unexplained / mismatch / residual / updated_engine
   (plus selection history, timing, alignment notes);
 - ``updated_engine.yaml``: the engine with the chosen model physics;
-  post-simulation physics (``sensor_resonance``, ``block_mode``) cannot live in
-  an engine file and go to ``post_filters.yaml`` beside it;
+  post-simulation physics (``sensor_resonance``, ``block_mode``: applied to
+  ``accel``; ``tdc_offset``: to the simulated crank angle) cannot live in an
+  engine file and go to ``post_filters.yaml`` beside it;
 - ``report.html`` with ``figures/*.png``: residual maps before/after per
   operating point, envelope overlays (recording, original, updated model),
   harmonic amplitudes and phases, residual per operating point.
@@ -267,6 +268,14 @@ def _decisions_html(history: list) -> list:
     return out
 
 
+def _candidate(name: str):
+    from .library import library_by_name
+    try:
+        return library_by_name([name])[0]
+    except Exception:   # a name this library no longer holds: say 'accel', as before
+        return None
+
+
 def write_report(report: dict, out_dir, extras) -> Path:
     """Write the engine file(s), figures, ``report.json`` and ``report.html``; returns ``out_dir``."""
     out = Path(out_dir)
@@ -278,7 +287,9 @@ def write_report(report: dict, out_dir, extras) -> Path:
     filt = [f for f in report["found"] if f["evidence"].get("kind") == "filter"]
     if filt:
         import yaml
-        text = "# post-simulation physics found by pistonslap explain (applied to 'accel')\n" + \
+        on = sorted({getattr(_candidate(f["physics"]), "channel", "accel") for f in filt})
+        text = ("# post-simulation physics found by pistonslap explain (applied to the simulated "
+                + " and ".join(f"'{c}'" for c in on) + ")\n") + \
             yaml.safe_dump({f["physics"]: {k: v["value"] for k, v in f["parameters"].items()} for f in filt},
                            sort_keys=False)
         _atomic_write(out / "post_filters.yaml", text)
