@@ -314,15 +314,23 @@ def test_the_gain_fit_minimises_the_full_chi2_computed_once_per_recording():
         assert best <= sum(_comparison(g, lg + d, st).chi2 for g in parts) + 1e-9
 
 
-def test_align_keeps_the_regular_cycles_around_a_dropped_tacho_pulse():
+def test_align_fills_in_a_dropped_tacho_pulse_and_keeps_the_cycles_around_a_gap():
     rec = synth(n_cycles=10)
     full = align(rec, FeatureSpec())
+    data = rec["tacho"].data.copy()
     x = rec["tacho"].data
     on = np.flatnonzero(x > 2.5)
     first = on[np.r_[True, np.diff(on) > 1]]        # the pulses' first samples
     k = first[-5]
-    x[k:k + int(0.002 * FS)] = 0.0                  # one pulse lost near the end
+    x[k:k + int(0.002 * FS)] = 0.0                  # one pulse lost near the end: filled in
+    one = align(rec, FeatureSpec())
+    assert any("1 missing tacho pulse(s) filled in" in n for n in one.notes)
+    assert one.n_cycles == full.n_cycles
+    np.testing.assert_allclose(np.log(one.mean_energy), np.log(full.mean_energy), atol=0.05)
+    x[:] = data
+    for k in first[-7:-3]:                          # four in a row: a gap, its cycles go
+        x[k:k + int(0.002 * FS)] = 0.0
     dropped = align(rec, FeatureSpec())
     assert any("pulses left out" in n for n in dropped.notes)
     assert 2 <= dropped.n_cycles < full.n_cycles
-    assert not any("left out" in n for n in full.notes)
+    assert not any("left out" in n or "filled in" in n for n in full.notes)
