@@ -815,7 +815,8 @@ class Selector:
                              "starts": [g for _, g in sorted(starts, key=lambda t: t[0])],
                              "method": "grid"})
             elif cand.n_params == 1 and self.st.screen_grid > 0:
-                if current.model and self.st.rescreen == "superpose" and name in self._signatures:
+                if current.model and self.st.rescreen == "superpose" and name in self._signatures \
+                        and cand.kind == "model":     # a filter's grid simulates nothing
                     rows.append(self._superposed_row(current, name))
                 else:
                     grid_models.append((name, cand))
