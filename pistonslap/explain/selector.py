@@ -86,6 +86,9 @@ class SelectorSettings:
     alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
     screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
+    #: grid points screening a one-parameter post-simulation filter (``tdc_offset``): no
+    #: simulation, so a grid fine enough for a sharp response (1 deg steps over +-10 deg)
+    filter_grid_1d: int = 20
     #: the ``shortlist`` best of them are screened again on a grid this many times finer
     #: (odd, so it holds the first): a response can have a basin narrower than the coarse
     #: spacing (pin offset, benchmark trial 8: chi2 308 at the true 1.1 mm, 638-1000 within
@@ -741,7 +744,8 @@ class Selector:
             return rows
         n = self.st.screen_grid * m
         fine = (np.arange(n) + 0.5) / n
-        top = [r for r in rows if r.get("grid") is not None and r["method"] == "grid"][:self.st.shortlist]
+        top = [r for r in rows if r.get("grid") is not None and r["method"] == "grid"
+               and self.p.library[r["candidate"]].kind == "model"][:self.st.shortlist]
         models, meta = [], []
         for r in top:
             name = r["candidate"]
@@ -842,11 +846,11 @@ class Selector:
             # (slap is not linear in clearance or friction; a single small probe can miss
             # a candidate whose effect only grows past it). One simulation per point and
             # operating point, all reused as the starts of the fit.
-            us = (np.arange(self.st.screen_grid) + 0.5) / self.st.screen_grid
             models, meta = [], []
             for name, cand in grid_models:
                 par = cand.parameters[0]
-                for u in us:
+                n = self.st.screen_grid if cand.kind == "model" else max(self.st.filter_grid_1d, 1)
+                for u in (np.arange(n) + 0.5) / n:
                     models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
                     meta.append((name, par, float(u)))
             comps = self.p.compare(models, self.ops, "sensitivities")
@@ -990,6 +994,10 @@ class Selector:
                     i = rs.index(r["start"])
                     i = min(max(i, 1), len(rs) - 2)
                     rs = rs[i - 1:i + 2]
+                if cand.kind == "filter" and cand.n_params == 1 and len(rs) > 3:
+                    # a one-parameter filter's fine screen grid: the bracket around its best
+                    i = min(max(rs.index(r["start"]), 1), len(rs) - 2)
+                    rs = rs[i - 1:i + 2]
                 starts = [{**cur.model, name: s} for s in rs]
                 if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
                         and r.get("method") not in ("grid", "superposed"):
@@ -1099,6 +1107,22 @@ class Selector:
                 self.history.append({"step": "prune-try", "model": list(rest), "chi2": f.chi2,
                                      "bic": f.bic, "candidate": name, "lr_drop": drop,
                                      "lr_threshold": thr})
+                if drop < thr and self.p.library[name].kind == "filter" and f.chi2 < cur.chi2:
+                    # the rest refitted beats the model it was added to: a filter is then
+                    # refitted on top of the better rest (no simulation) before it is judged
+                    g = self.fit(list(rest) + [name], [{**f.model, name: cur.model[name]}],
+                                 label=f"refit {name} on the refitted rest")
+                    g_drop = self.lr_drop(self.absent(g, name), g, name)
+                    self.history.append({"step": "prune-refit", "model": list(g.model), "chi2": g.chi2,
+                                         "bic": g.bic, "candidate": name, "lr_drop": g_drop,
+                                         "lr_threshold": thr, "values": g.model})
+                    if g_drop >= thr and g.chi2 < cur.chi2:
+                        self.progress(f"  kept {name} on the refitted rest: LR drop {g_drop:.1f} "
+                                      f">= {thr:.1f}; BIC {cur.bic:.1f} -> {g.bic:.1f}")
+                        g.ci95 = {**f.ci95, **{k: v for k, v in g.ci95.items() if k == name}}
+                        cur = g
+                        changed = True
+                        break
                 if drop < thr:
                     self.progress(f"  pruned {name}: LR drop {drop:.1f} < {thr:.1f} once the rest "
                                   f"is refitted; BIC {cur.bic:.1f} -> {f.bic:.1f}")
