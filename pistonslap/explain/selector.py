@@ -1112,7 +1112,7 @@ class Selector:
                     # refitted on top of the better rest (no simulation) before it is judged
                     g = self.fit(list(rest) + [name], [{**f.model, name: cur.model[name]}],
                                  label=f"refit {name} on the refitted rest")
-                    g_drop = self.lr_drop(self.absent(g, name), g, name)
+                    g_drop = self.lr_drop(self.absent(f, name), g, name)
                     self.history.append({"step": "prune-refit", "model": list(g.model), "chi2": g.chi2,
                                          "bic": g.bic, "candidate": name, "lr_drop": g_drop,
                                          "lr_threshold": thr, "values": g.model})
