@@ -907,7 +907,9 @@ def run_pipeline(cfg: RunConfig, work, *, workers=None, scheduler=None, backend=
     from .report import write_report
     rkey = _key({"schema": PIPELINE_SCHEMA, "report": REPORT_VERSION, "train": tkey,
                  "rig": [r["case_id"] for r in rrows],
-                 "update": update and update["report"],
+                 # the folder and what it found (a re-run update in the same folder is another input)
+                 "update": update and [update["report"], [[f["physics"], {k: v["value"] for k, v in
+                                                           f["parameters"].items()}] for f in update["found"]]],
                  "diagnosis": [[d["p_slap"], d["stage_cylinder"], d["stage_severity"]] for d in diag]})
     results = _reusable_report(work / "report", rkey)
     if results is not None:
