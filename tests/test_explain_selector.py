@@ -401,6 +401,25 @@ def test_a_filter_on_top_of_a_model_term_holds_that_term():
     assert "tone" in f.ci95 and "knob" not in f.ci95
 
 
+def test_a_filter_about_to_be_pruned_is_refitted_on_the_refitted_rest_first():
+    # the tone was fitted on top of a poorly converged knob (held there, k = 1): the knob
+    # refitted alone beats that pair, but the tone on top of the refitted knob beats both
+    prob = _KnobToneProblem(k_true=4.0, d_true=6.0, a=0.3, b=0.1)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=0, min_explained=0.0, refine_1d=4))
+    poor = sel.evaluate({"knob": {"k": 1.0}})
+    two = sel.fit(["knob", "tone"], [{**poor.model, "tone": {"t": 5.0}}])
+    sel.evidence = {"knob": {"tests": 2}, "tone": {"tests": 2}}
+    res = sel.select(base=two)
+    assert set(res.model) == {"knob", "tone"}
+    assert res.model["knob"]["k"] >= 2.0 - 1e-9       # the refitted rest's (a warm, local refit)
+    assert res.model["tone"]["t"] == pytest.approx(6.0, abs=0.2)
+    tried = [h for h in sel.history if h["step"] == "prune-try" and h["candidate"] == "tone"]
+    assert tried[0]["lr_drop"] < tried[0]["lr_threshold"]        # the old rule pruned it here
+    refit = [h for h in sel.history if h["step"] == "prune-refit"]
+    assert len(refit) == 1 and refit[0]["lr_drop"] > refit[0]["lr_threshold"]
+    assert not [h for h in sel.history if h["step"] == "prune"]
+
+
 class _TwoValleyToneProblem(_AnalyticProblem):
     """A filter whose residual has a side valley at t = 2 (z 0.3 x shape) next to the best
     start and the true one at t = 7 (z 0)."""
