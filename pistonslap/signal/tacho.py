@@ -232,8 +232,8 @@ def regular_pulses(times_s, *, max_jump: float = 0.5, min_pulses: int = 5,
     line) need not be lost: an isolated one is repaired first
     (:func:`bridge_pulses`); past what that repairs, the cycles on either side
     of a break are still sound. Intervals whose ratio to the previous one
-    exceeds ``1 + max_jump`` either way break the pulse train (as in :func:`check_pulses`); the longest
-    unbroken run is kept.
+    exceeds ``1 + max_jump`` either way break the pulse train (as in
+    :func:`check_pulses`); the longest unbroken run is kept.
 
     Parameters
     ----------
