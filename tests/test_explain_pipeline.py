@@ -226,22 +226,22 @@ def test_sensor_resonance_is_found_and_fitted(env):
     assert "<h2>Decisions</h2>" in page and "<td>add</td><td>sensor_resonance</td>" in page
 
 
-def test_a_tacho_edge_off_tdc_is_named_tdc_offset(env):
+def test_a_tacho_edge_off_tdc_is_named_tacho_offset(env):
     rec = _truth(env, seed=14)
-    k = 6                                       # the edge 6 samples early: 2.81 deg at 2000 rpm
-    true = k / FS * SPEED / 60.0 * 360.0
+    k = 6                                       # the edge 6 samples early: -2.81 deg at 2000 rpm
+    true = -k / FS * SPEED / 60.0 * 360.0
     tch = rec["tacho"]
     rec.channels["tacho"] = Channel(np.roll(tch.data, -k), tch.fs, tch.unit, tch.quantity)
-    rep = _run(env, [rec], ["tdc_offset", "sensor_resonance"], "tdc_offset")
-    assert rep["found"] and rep["found"][0]["physics"] == "tdc_offset", rep["verdict"]
-    f = rep["found"][0]["parameters"]["tdc_offset_deg"]
+    rep = _run(env, [rec], ["tacho_offset", "sensor_resonance"], "tacho_offset")
+    assert rep["found"] and rep["found"][0]["physics"] == "tacho_offset", rep["verdict"]
+    f = rep["found"][0]["parameters"]["tacho_offset_deg"]
     assert abs(f["value"] - true) <= 0.5 and f["unit"] == "deg"
     assert f["ci95"][0] <= f["value"] <= f["ci95"][1]
     assert rep["residual"]["after"] < rep["residual"]["before"]
     # the recording's pressure peak read late by as much; the updated model's is with it
     p = rep["pressure"][0]
     late = p["before"]["peak_deg"][0] - p["before"]["peak_deg"][1]
-    assert late == pytest.approx(true, abs=0.6)
+    assert late == pytest.approx(-true, abs=0.6)
     assert abs(p["after"]["peak_deg"][0] - p["after"]["peak_deg"][1]) < 0.3 * late
 
 

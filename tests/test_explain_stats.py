@@ -174,11 +174,11 @@ def test_block_mode_response():
     assert _gain_at(fn, 2500.0) == pytest.approx(0.5, rel=0.05)
 
 
-def test_tdc_offset_shifts_the_simulated_crank_angle():
-    from pistonslap.explain.library import TdcOffset
-    c = TdcOffset()
+def test_tacho_offset_shifts_the_simulated_crank_angle():
+    from pistonslap.explain.library import TachoOffset
+    c = TachoOffset()
     th = np.mod(np.arange(0.0, 1440.0, 0.5), 720.0)
-    out = c.filter(th, FS, {"tdc_offset_deg": 2.5})
+    out = c.filter(th, FS, {"tacho_offset_deg": -2.5})   # the edge 2.5 deg before TDC
     assert np.allclose(np.mod(out - th, 720.0), 2.5) and out.min() >= 0 and out.max() < 720
     assert c.channel == "crank_angle" and c.kind == "filter"
 
@@ -187,7 +187,7 @@ def test_library_has_the_named_candidates():
     names = [c.name for c in default_library()]
     for n in ("pin_offset", "pin_friction", "clearance", "ignition_timing", "combustion_variability",
               "film_stiffness", "film_damping", "contact_stiffness", "block_mode", "sensor_resonance",
-              "tdc_offset"):
+              "tacho_offset"):
         assert n in names
     for c in default_library():
         for p in c.parameters:

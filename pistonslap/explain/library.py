@@ -10,7 +10,7 @@ physics enters:
 - a :class:`FilterCandidate` edits the simulated recording afterwards
   (``transform(recording, values) -> recording``). ``sensor_resonance`` is a
   mounting resonance of the accelerometer; ``block_mode`` is a structural
-  mode the reduced block lacks or misplaces; ``tdc_offset`` moves the simulated
+  mode the reduced block lacks or misplaces; ``tacho_offset`` moves the simulated
   crank angle (the recording's tacho edge off TDC). The reduced Craig-Bampton block
   cannot cheaply gain or move a mode, so ``block_mode`` is implemented as a
   post-simulation modal filter on the ``accel`` channel: an added
@@ -35,7 +35,7 @@ from ..config import ConfigError
 __all__ = ["Parameter", "Candidate", "ModelCandidate", "FilterCandidate", "PinOffset",
            "PinFriction", "ClearanceChange", "IgnitionTiming", "CombustionVariability",
            "FilmStiffness", "FilmDamping", "ContactStiffness", "BlockMode", "SensorResonance",
-           "TdcOffset",
+           "TachoOffset",
            "default_library", "library_by_name"]
 
 
@@ -339,25 +339,26 @@ class BlockMode(FilterCandidate):
         return x + v["coupling"] * lfilter(b, a, x)
 
 
-class TdcOffset(FilterCandidate):
+class TachoOffset(FilterCandidate):
     """The recording's tacho edge is not at cylinder 1's TDC (a measurement-chain offset).
 
     A proximity probe's pulse is timed at its leading edge, which a tooth of
-    finite width, a threshold and a mounting angle put a few degrees from TDC;
-    everything the recording puts on crank angle then reads ``tdc_offset_deg``
-    high (positive: the edge comes before TDC). The simulation's crank angle is
-    shifted by as much, which moves the pressure peak and every slap burst by
-    the same angle - where ``ignition_timing`` moves the pressure peak by part
-    of it and changes its height.
+    finite width, a threshold and a mounting angle put a few degrees from TDC.
+    ``tacho_offset_deg`` is the crank angle at which the edge comes (negative:
+    before TDC), as in :func:`pistonslap.signal.envelope_features`; an event at
+    crank angle ``a`` then reads ``a - tacho_offset_deg`` in the recording. The
+    simulation's crank angle is shifted by as much, which moves the pressure
+    peak and every slap burst by the same angle - where ``ignition_timing``
+    moves the pressure peak by part of it and changes its height.
     """
-    name = "tdc_offset"
+    name = "tacho_offset"
     channel = "crank_angle"
-    parameters = (Parameter("tdc_offset_deg", "deg", -10.0, 10.0, 0.0, start=2.0, tolerance=1.0),)
+    parameters = (Parameter("tacho_offset_deg", "deg", -10.0, 10.0, 0.0, start=-2.0, tolerance=1.0),)
     signature = ("the whole cycle shifted on crank angle: pressure peak and slap bursts by the "
                  "same angle (the tacho's edge is not at cylinder-1 TDC)")
 
     def filter(self, x, fs, v):
-        return np.mod(np.asarray(x, float) + v["tdc_offset_deg"], 720.0)
+        return np.mod(np.asarray(x, float) - v["tacho_offset_deg"], 720.0)
 
 
 def default_library(engine=None) -> list[Candidate]:
@@ -368,7 +369,7 @@ def default_library(engine=None) -> list[Candidate]:
     else:
         scaled = [FilmStiffness(2.0e5), FilmDamping(1.0e3), ContactStiffness(1.0e11)]
     return [PinOffset(), PinFriction(), ClearanceChange(), IgnitionTiming(),
-            CombustionVariability(), *scaled, BlockMode(), SensorResonance(), TdcOffset()]
+            CombustionVariability(), *scaled, BlockMode(), SensorResonance(), TachoOffset()]
 
 
 def library_by_name(names: Sequence[str] | None = None, engine=None) -> list[Candidate]:

@@ -6,7 +6,7 @@ Files in the output folder (all written atomically):
   (plus selection history, timing, alignment notes);
 - ``updated_engine.yaml``: the engine with the chosen model physics;
   post-simulation physics (``sensor_resonance``, ``block_mode``: applied to
-  ``accel``; ``tdc_offset``: to the simulated crank angle) cannot live in an
+  ``accel``; ``tacho_offset``: to the simulated crank angle) cannot live in an
   engine file and go to ``post_filters.yaml`` beside it;
 - ``report.html`` with ``figures/*.png``: residual maps before/after per
   operating point, envelope overlays (recording, original, updated model),

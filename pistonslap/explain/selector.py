@@ -60,7 +60,7 @@ __all__ = ["SelectorSettings", "FitResult", "Selector"]
 
 def _resonance(cand) -> bool:
     """A post-simulation resonance (frequency x damping [x coupling]), screened on its own
-    grid; other filters (e.g. ``tdc_offset``) are screened like one-parameter physics."""
+    grid; other filters (e.g. ``tacho_offset``) are screened like one-parameter physics."""
     return any(p.name == "frequency_hz" for p in cand.parameters)
 
 
@@ -86,7 +86,7 @@ class SelectorSettings:
     alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
     screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
-    #: grid points screening a one-parameter post-simulation filter (``tdc_offset``): no
+    #: grid points screening a one-parameter post-simulation filter (``tacho_offset``): no
     #: simulation, so a grid fine enough for a sharp response (1 deg steps over +-10 deg)
     filter_grid_1d: int = 20
     #: the ``shortlist`` best of them are screened again on a grid this many times finer
