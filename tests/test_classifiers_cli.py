@@ -267,3 +267,29 @@ def test_diagnose_tells_the_firing_tdc_by_the_training_maps(model_dir, tmp_path,
     assert ("but the nearest of the training recordings' crank-window maps at 1500 rpm / 50 N m is a "
             "normal one") in cap.err
     assert "located by the PNN, but" not in cap.err      # no cylinder opinion on a normal map
+
+
+def test_diagnose_takes_a_tacho_edge_off_tdc(model_dir, tmp_path, capsys):
+    # the same engine recorded with its tacho edge 40 deg after TDC: the harmonics' phases
+    # move (n x 20 deg), the amplitudes do not; --tacho-offset-deg puts them back
+    def rec(offset):
+        bursts = list(COMBUSTION) + [(15.0 + 180.0 * firing_slot(2), 4.0 * 5.0)]
+        return synthetic.synthetic_recording(2000.0, duration_s=0.5, bursts=bursts, noise_std=0.5,
+                                             cam=True, amplitude_jitter=0.05, seed=77, load_Nm=80.0,
+                                             tacho_offset_deg=offset)
+    rec(0.0).write(tmp_path / "at_tdc.h5")
+    rec(40.0).write(tmp_path / "off.h5")
+
+    def run(f, *opt):
+        assert main(["diagnose", "--model", str(model_dir), *opt, str(tmp_path / f)]) == 0
+        return json.loads(capsys.readouterr().out)
+    ref, off, fixed = run("at_tdc.h5"), run("off.h5"), run("off.h5", "--tacho-offset-deg", "40")
+    assert ref["cylinder"] == 2 and fixed["cylinder"] == 2
+    assert off["cylinder"] != 2                  # left as recorded, the phases point elsewhere
+    assert off["p_slap"] == pytest.approx(ref["p_slap"], abs=0.05)
+    assert fixed["p_slap"] == pytest.approx(ref["p_slap"], abs=0.05)
+    assert fixed["severity"] == pytest.approx(ref["severity"], abs=0.05)
+    assert main(["diagnose", "--model", str(model_dir), "--tacho-offset-deg", "400",
+                 str(tmp_path / "off.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "tacho_offset_deg" in err and "400" in err and "Traceback" not in err

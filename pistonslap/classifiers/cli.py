@@ -101,7 +101,7 @@ def level_note(pipe, amplitudes, speed_rpm, load_Nm):
             "mounting, and the calibration (--calibration)")
 
 
-def diagnose_file(pipe, path, second_opinion: bool = False):
+def diagnose_file(pipe, path, second_opinion: bool = False, tacho_offset_deg: float = 0.0):
     """Diagnose one recording file with a loaded :class:`DiagnosisPipeline`.
 
     Features are made with the model's stored ``signal_settings`` so they
@@ -114,6 +114,12 @@ def diagnose_file(pipe, path, second_opinion: bool = False):
     path : str
     second_opinion : bool
         Add :func:`map_opinion`'s notes (the crank-window maps' disagreements).
+    tacho_offset_deg : float
+        Crank angle (deg) at which the recording's tacho edge comes (negative: before
+        TDC; ``explain``'s ``tacho_offset``), passed to :func:`envelope_features`. It
+        moves harmonic ``n``'s phase by ``n x offset / 2``, so only the located cylinder
+        can change (amplitudes are shift-invariant); the crank maps that choose a guessed
+        stroke read 10-deg windows and do not take it.
 
     Returns
     -------
@@ -127,7 +133,9 @@ def diagnose_file(pipe, path, second_opinion: bool = False):
     from .diagnosis import ModelError
 
     rec = Recording.read(path)
-    settings = pipe.signal_settings or {}
+    settings = dict(pipe.signal_settings or {})
+    if tacho_offset_deg:
+        settings["tacho_offset_deg"] = float(tacho_offset_deg)
     feats = envelope_features(rec, **settings)
     stroke, pre = None, []
     if firing_guessed(feats.firing_method) and getattr(pipe, "crank_maps_", None) is not None:
@@ -311,7 +319,8 @@ def _diagnose(args) -> int:
     failed = 0
     for path in args.files:
         try:
-            result, notes = diagnose_file(pipe, path, second_opinion=args.second_opinion)
+            result, notes = diagnose_file(pipe, path, second_opinion=args.second_opinion,
+                                          tacho_offset_deg=args.tacho_offset_deg)
         except PistonslapError as e:
             if len(args.files) == 1:
                 raise
@@ -350,5 +359,9 @@ def register(subparsers):
                         "one) disagree with MLP1 or the PNN; reliable only on recordings of the "
                         "training's block and sensor (on normal recordings of a block modelled otherwise they "
                         "read 43 %% as slap, where MLP1 read 4 %%)")
+    p.add_argument("--tacho-offset-deg", type=float, default=0.0, metavar="DEG",
+                   help="crank angle at which the recordings' tacho edge comes (deg, negative = "
+                        "before cylinder-1 TDC; e.g. the tacho_offset `pistonslap explain` found); "
+                        "default 0")
     p.add_argument("files", nargs="+", metavar="FILE.h5", help="recordings (pistonslap HDF5)")
     p.set_defaults(func=_diagnose)
