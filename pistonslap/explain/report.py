@@ -269,10 +269,11 @@ def _decisions_html(history: list) -> list:
 
 
 def _candidate(name: str):
+    from ..config import ConfigError
     from .library import library_by_name
     try:
         return library_by_name([name])[0]
-    except Exception:   # a name this library no longer holds: say 'accel', as before
+    except ConfigError:   # a name this library no longer holds: say 'accel', as before
         return None
 
 
