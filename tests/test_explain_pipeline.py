@@ -222,6 +222,7 @@ def test_sensor_resonance_is_found_and_fitted(env):
     # one fit point: the term held on the next simulated cycles too, and the page says so
     ev = rep["found"][0]["evidence"]
     assert ev["replication_lr_drop"] >= ev["replication_threshold"] > 0
+    assert "'accel'" in (env["dir"] / "sensor" / "post_filters.yaml").read_text().splitlines()[0]
     page = (env["dir"] / "sensor" / "report.html").read_text()
     assert "<h2>Decisions</h2>" in page and "<td>add</td><td>sensor_resonance</td>" in page
 
@@ -243,6 +244,11 @@ def test_a_tacho_edge_off_tdc_is_named_tacho_offset(env):
     late = p["before"]["peak_deg"][0] - p["before"]["peak_deg"][1]
     assert late == pytest.approx(-true, abs=0.6)
     assert abs(p["after"]["peak_deg"][0] - p["after"]["peak_deg"][1]) < 0.3 * late
+    # not engine physics: it goes to post_filters.yaml, which says what it acts on
+    import yaml
+    pf = (env["dir"] / "tacho_offset" / "post_filters.yaml").read_text()
+    assert "'crank_angle'" in pf.splitlines()[0]
+    assert yaml.safe_load(pf)["tacho_offset"]["tacho_offset_deg"] == pytest.approx(f["value"])
 
 
 def test_reference_models_are_checked_against_the_library():
