@@ -189,7 +189,7 @@ def test_a_dropped_tacho_pulse_is_filled_in_and_a_gap_costs_its_cycles_not_the_r
     np.testing.assert_allclose(f.amplitude[:4], clean.amplitude[:4], rtol=0.15)
 
 
-def test_a_tacho_at_half_or_twice_the_stated_speed_is_named():
+def test_a_tacho_at_half_twice_or_many_times_the_stated_speed_is_named():
     from pistonslap.signal.tacho import check_stated_speed
     per_rev = np.arange(20) * 0.03          # 2000 rpm
     assert check_stated_speed(per_rev, 2000.0) == pytest.approx(2000.0)
@@ -197,6 +197,13 @@ def test_a_tacho_at_half_or_twice_the_stated_speed_is_named():
         check_stated_speed(per_rev[::2], 2000.0)
     with pytest.raises(SignalError, match="twice the stated speed: two pulses per revolution"):
         check_stated_speed(np.arange(40) * 0.015, 2000.0)
+    # a 60-2 crank trigger wheel: 58 teeth a revolution, the gap of two filled in as dropouts
+    from pistonslap.signal.tacho import regular_pulses
+    teeth = np.array([r * 0.03 + k * 0.0005 for r in range(6) for k in range(60) if k < 58])
+    wheel, note = regular_pulses(teeth)
+    assert wheel.size == 6 * 60 - 2 and "filled in" in note
+    with pytest.raises(SignalError, match="60 times the stated speed: a toothed wheel or an encoder"):
+        check_stated_speed(wheel, 2000.0)
     with pytest.raises(SignalError) as e:
         check_stated_speed(per_rev, 2300.0)          # just off: no hint
     assert "half" not in str(e.value) and "twice" not in str(e.value)

@@ -365,10 +365,12 @@ def check_stated_speed(times_s, speed_rpm: float, *, rel_tol: float = 0.05, puls
 
 
 def pulse_rate_hint(ratio: float) -> str:
-    """A hint when the tacho's speed is half or twice the stated one (within 10 %), else "".
+    """A hint when the tacho's speed is half, twice (within 10 %) or a whole multiple of
+    three or more (within 5 %) times the stated one, else "".
 
     The format's tacho gives one pulse per revolution; a camshaft sensor gives
-    one per engine cycle (half the speed), a two-tooth wheel two per revolution.
+    one per engine cycle (half the speed), a two-tooth wheel two per revolution,
+    a trigger wheel or encoder many.
     """
     if abs(ratio - 0.5) <= 0.05:
         return ("; it reads half the stated speed: one pulse per engine cycle (a camshaft sensor)? "
@@ -377,6 +379,11 @@ def pulse_rate_hint(ratio: float) -> str:
     if abs(ratio - 2.0) <= 0.2:
         return ("; it reads twice the stated speed: two pulses per revolution? The tacho must give "
                 "one per revolution at cylinder-1 TDC")
+    if ratio >= 2.5 and abs(ratio - round(ratio)) <= 0.05 * ratio:
+        # a 60-2 trigger wheel reads 60 (its two missing teeth are filled in as dropouts)
+        return (f"; it reads {round(ratio)} times the stated speed: a toothed wheel or an encoder "
+                f"({round(ratio)} pulses per revolution; a 60-2 crank wheel reads 60)? The tacho must "
+                "give one pulse per revolution at cylinder-1 TDC (e.g. the wheel's gap, moved to TDC)")
     return ""
 
 
