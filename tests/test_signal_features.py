@@ -66,11 +66,15 @@ def test_without_evidence_the_ambiguity_is_stated():
     assert g.firing_method == "assumed" and "AMBIGUOUS" in g.ambiguity
 
 
-def test_speed_far_from_nominal_is_noted():
+def test_speed_off_nominal_is_noted_and_far_off_refused():
     rec = synthetic_recording(2000.0, 1.0, pressure=True)
-    rec.speed_rpm = 3000.0
+    rec.speed_rpm = 2300.0                       # 13 % off: noted (drift, a loose label)
     f = envelope_features(rec)
     assert f.notes and "differs" in f.notes[0]
+    rec.speed_rpm = 3000.0                       # 33 % off: no drift; the wrong operating point
+    with pytest.raises(SignalError, match=r"speed_rpm = 3000 but the tacho reads 200\d\.\d rpm; "
+                                          r"allowed: within 30 %"):
+        envelope_features(rec)
 
 
 def test_bad_recordings_get_clear_errors():

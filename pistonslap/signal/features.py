@@ -145,6 +145,11 @@ def _common_span(rec, channel: str):
     return x[:n], t[:n]
 
 
+#: relative difference between the tacho's mean speed and the stated ``speed_rpm`` above
+#: which :func:`envelope_features` refuses a recording (above 5 % it notes it)
+SPEED_REFUSED = 0.30
+
+
 def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 1440,
                       n_harmonics: int = 40, firing: str = "auto", channel: str = "accel",
                       order: int = 4, tacho_offset_deg: float = 0.0,
@@ -224,6 +229,15 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
     pulses = usable_pulses(tacho, fs, quality)
     if pulses.size < 5:
         raise SignalError(f"tacho: {pulses.size} pulse(s); need at least 5 (two 720-deg cycles)")
+    nominal = float(getattr(rec, "speed_rpm", 0.0) or 0.0)
+    if nominal > 0:
+        _, _, rpm0 = speed_from_pulses(pulses)
+        if abs(rpm0 / nominal - 1) > SPEED_REFUSED:
+            # no drift is that large: the tacho is not a once-per-revolution one, or the stated
+            # speed is another run's; features made on it would be read at the wrong point
+            raise SignalError(f"speed_rpm = {nominal:g} but the tacho reads {rpm0:.1f} rpm; allowed: "
+                              f"within {SPEED_REFUSED * 100:.0f} % (within 5 % without a note)"
+                              + pulse_rate_hint(rpm0 / nominal))
     kw = {}
     if evidence:
         # the evidence may cover less (or more) of the run than the vibration (e.g. a combustion
