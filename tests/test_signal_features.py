@@ -72,8 +72,8 @@ def test_speed_off_nominal_is_noted_and_far_off_refused():
     f = envelope_features(rec)
     assert f.notes and "differs" in f.notes[0]
     rec.speed_rpm = 3000.0                       # 33 % off: no drift; the wrong operating point
-    with pytest.raises(SignalError, match=r"speed_rpm = 3000 but the tacho reads 200\d\.\d rpm; "
-                                          r"allowed: within 30 %"):
+    with pytest.raises(SignalError, match=r"speed_rpm = 3000 but the tacho reads 200\d\.\d rpm .*"
+                                          r"allowed: within 30% of the tacho"):
         envelope_features(rec)
 
 

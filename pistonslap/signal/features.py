@@ -23,7 +23,7 @@ from ._checks import SignalError, check_band, check_int
 from .angular import angular_resample, synchronous_average
 from .envelope import DEFAULT_BAND_HZ, bandpass, squared_envelope
 from .harmonics import two_cycle_harmonics
-from .tacho import firing_pulses, pulse_rate_hint, speed_from_pulses, usable_pulses
+from .tacho import check_stated_speed, firing_pulses, pulse_rate_hint, speed_from_pulses, usable_pulses
 from .quality import vibration_notes
 
 __all__ = ["EnvelopeFeatures", "envelope_features", "FIRING_METHODS"]
@@ -231,13 +231,9 @@ def envelope_features(rec, *, band_hz=DEFAULT_BAND_HZ, samples_per_cycle: int = 
         raise SignalError(f"tacho: {pulses.size} pulse(s); need at least 5 (two 720-deg cycles)")
     nominal = float(getattr(rec, "speed_rpm", 0.0) or 0.0)
     if nominal > 0:
-        _, _, rpm0 = speed_from_pulses(pulses)
-        if abs(rpm0 / nominal - 1) > SPEED_REFUSED:
-            # no drift is that large: the tacho is not a once-per-revolution one, or the stated
-            # speed is another run's; features made on it would be read at the wrong point
-            raise SignalError(f"speed_rpm = {nominal:g} but the tacho reads {rpm0:.1f} rpm; allowed: "
-                              f"within {SPEED_REFUSED * 100:.0f} % (within 5 % without a note)"
-                              + pulse_rate_hint(rpm0 / nominal))
+        # no drift is that large: the tacho is not a once-per-revolution one, or the stated
+        # speed is another run's; features made on it would be read at the wrong point
+        check_stated_speed(pulses, nominal, rel_tol=SPEED_REFUSED)
     kw = {}
     if evidence:
         # the evidence may cover less (or more) of the run than the vibration (e.g. a combustion
