@@ -986,16 +986,14 @@ class Selector:
                 self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
                               f"(screen score {r['score']:.1f})")
                 rs = r["starts"]
-                if cand.kind == "model" and len(rs) > 3 and (
-                        r.get("method") == "superposed" or
-                        (r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))):
-                    # the other fit points have not seen the grid (or no point has seen it on
-                    # the current model): start from the bracket around its best point only
-                    i = rs.index(r["start"])
-                    i = min(max(i, 1), len(rs) - 2)
-                    rs = rs[i - 1:i + 2]
-                if cand.kind == "filter" and cand.n_params == 1 and len(rs) > 3:
-                    # a one-parameter filter's fine screen grid: the bracket around its best
+                # start from the bracket around the best screen point only: for a model
+                # candidate when the other fit points have not seen its grid (or no point has
+                # seen it on the current model); for a one-parameter filter always (its
+                # screen grid is fine)
+                unseen = r.get("method") == "superposed" or (
+                    r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))
+                if len(rs) > 3 and ((cand.kind == "model" and unseen) or
+                                    (cand.kind == "filter" and cand.n_params == 1)):
                     i = min(max(rs.index(r["start"]), 1), len(rs) - 2)
                     rs = rs[i - 1:i + 2]
                 starts = [{**cur.model, name: s} for s in rs]
