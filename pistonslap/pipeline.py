@@ -299,6 +299,12 @@ def resolve_engine(ref: str) -> str:
     return _resolve(ref, load_engine, "engine", "an engine YAML file or a bundled engine name")
 
 
+def resolve_rig(ref: str) -> str:
+    """A rig YAML path for ``ref`` (a path or a bundled rig name), checked to load."""
+    from .cases.rig import load_rig
+    return _resolve(ref, load_rig, "--rig", "a rig YAML file or a bundled rig name (default, holdout)")
+
+
 def _rig(cfg: RunConfig, block_path: str):
     from .cases.rig import load_rig
     rig = load_rig(cfg.rig)
@@ -975,6 +981,8 @@ def _run(args) -> int:
         over["engine"] = args.engine
     if args.study is not None:
         over["study"] = resolve_study(args.study)
+    if args.rig is not None:
+        over["rig"] = resolve_rig(args.rig)
     if args.update_model:
         over["model_update"] = "explain"
     if args.variation is not None:
@@ -1014,6 +1022,10 @@ def register(subparsers) -> None:
                    help="training study YAML path or bundled name (default: paper, the seed's nine "
                         "operating points); e.g. one with the speeds and loads the engine to be "
                         "diagnosed runs at")
+    p.add_argument("--rig", metavar="RIG",
+                   help="virtual rig YAML path or bundled name whose test and calibration recordings "
+                        "are diagnosed (default: default; 'holdout' = a second rig with other "
+                        "unmodelled physics, for a generalisation check)")
     p.add_argument("--engine", help="engine YAML the training study simulates (e.g. the "
                                     "updated_engine.yaml of `pistonslap explain`; default: the study's)")
     p.add_argument("--update-model", action="store_true",

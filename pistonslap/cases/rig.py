@@ -121,12 +121,33 @@ def rig_file(name: str = "default") -> Path:
     return RIG_DIR / (name if name.endswith((".yaml", ".yml")) else name + ".yaml")
 
 
-def load_rig(path_or_name: str | Path = "default") -> RigConfig:
-    """Load a rig YAML (a path, or a bundled name such as ``"default"``)."""
+def _rig_path(path_or_name: str | Path, near: Path | None = None) -> Path:
     p = Path(path_or_name)
+    if near is not None and not p.is_absolute() and (near / p).exists():
+        return near / p
     if not p.exists() and not p.parent.name and rig_file(p.name).exists():
-        p = rig_file(p.name)
+        return rig_file(p.name)
+    return p
+
+
+def load_rig(path_or_name: str | Path = "default") -> RigConfig:
+    """Load a rig YAML (a path, or a bundled name such as ``"default"``).
+
+    ``design_from: OTHER`` (a rig path beside this one or a bundled name) takes
+    ``design`` and ``operating_points`` from that rig, so a rig that differs in
+    physics or chain only runs the same tests without a copy of them.
+    """
+    p = _rig_path(path_or_name)
     data = load_yaml(p)
+    base = data.pop("design_from", None)
+    if base is not None:
+        if "design" in data:
+            raise ConfigError("rig.design_from", base, f"either design_from or design in {p}, not both")
+        src = load_yaml(_rig_path(str(base), p.resolve().parent))
+        if "design_from" in src:
+            raise ConfigError("rig.design_from", base, "a rig with a design of its own (no chains)")
+        data["design"] = src.get("design")
+        data.setdefault("operating_points", src.get("operating_points"))
     data.setdefault("base_dir", str(p.resolve().parent))
     return from_mapping(RigConfig, data, "rig")
 
