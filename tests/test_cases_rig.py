@@ -104,3 +104,33 @@ def test_rig_block_differs_from_the_training_block_in_wall_thickness(tmp_path):
     assert g_rig["liner_thickness"] == 0.0062 != g_train["liner_thickness"]
     assert g_rig["side_wall_thickness"] != g_train["side_wall_thickness"]
     assert expand_rig(rig, block=False)[0].content["block"] is None
+
+
+def test_holdout_rig_runs_the_default_tests_with_other_physics_and_seeds():
+    d, h = load_rig("default"), load_rig("holdout")
+    assert h.design == d.design and h.operating_points == d.operating_points
+    cd, ch = expand_rig(d), expand_rig(h)
+    keys = ("fault_state", "slap_cylinders", "repeat")
+    assert [[c.labels[k] for k in keys] for c in ch] == [[c.labels[k] for k in keys] for c in cd]
+    assert not {c.case_id for c in cd} & {c.case_id for c in ch}
+    assert not {c.content["seed"] for c in cd} & {c.content["seed"] for c in ch}
+    ed, eh = cd[0].content["engine"], ch[0].content["engine"]
+    assert eh["piston"]["pin_offset"] != ed["piston"]["pin_offset"]
+    assert eh["film"]["stiffness"] != ed["film"]["stiffness"]
+    assert h.block_overrides != d.block_overrides and h.chain != d.chain
+
+
+def test_design_from_is_resolved_beside_the_rig_and_refuses_two_designs(tmp_path):
+    import yaml
+    base = yaml.safe_load(open(load_rig.__globals__["rig_file"]("default")))
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump({**base, "name": "mine", "base_seed": 5}))
+    (tmp_path / "child.yaml").write_text(yaml.safe_dump({"name": "child", "design_from": "mine.yaml"}))
+    child = load_rig(tmp_path / "child.yaml")
+    assert child.design == load_rig("default").design
+    (tmp_path / "both.yaml").write_text(yaml.safe_dump({"name": "both", "design_from": "default",
+                                                        "design": base["design"]}))
+    with pytest.raises(ConfigError, match="design_from"):
+        load_rig(tmp_path / "both.yaml")
+    (tmp_path / "chain.yaml").write_text(yaml.safe_dump({"name": "c2", "design_from": "child.yaml"}))
+    with pytest.raises(ConfigError, match="design_from"):
+        load_rig(tmp_path / "chain.yaml")

@@ -321,6 +321,24 @@ def test_run_cli_rejects_too_few_training_cycles(tmp_path, capsys):
     assert not (tmp_path / "w").exists()
 
 
+def test_run_cli_rejects_an_unknown_rig(tmp_path, capsys):
+    assert main(["run", "--work", str(tmp_path / "w"), "--rig", "nosuch"]) == 2
+    err = capsys.readouterr().err
+    assert "--rig" in err and "nosuch" in err and "holdout" in err
+    assert not (tmp_path / "w").exists()
+
+
+def test_rig_option_changes_the_test_and_calibration_cases_not_the_training(tmp_path):
+    from pistonslap.pipeline import calibration_cases, resolve_block, resolve_rig, rig_cases, training_cases
+    block = resolve_block("3sfe_sweep", tmp_path)
+    base, other = tiny(), RunConfig(**{**tiny().__dict__, "rig": resolve_rig("holdout")})
+    assert [c.case_id for c in training_cases(base, block)[1]] == \
+        [c.case_id for c in training_cases(other, block)[1]]
+    for make in (rig_cases, calibration_cases):
+        a, b = make(base, block), make(other, block)
+        assert len(a) == len(b) and not {c.case_id for c in a} & {c.case_id for c in b}
+
+
 def test_run_cli_rejects_a_missing_engine(tmp_path, capsys):
     assert main(["run", "--work", str(tmp_path / "w"), "--engine", str(tmp_path / "none.yaml")]) == 2
     err = capsys.readouterr().err

@@ -368,7 +368,7 @@ img{{max-width:100%}}figure{{margin:1em 0}}figcaption{{font-size:12px;color:#444
 <h1>pistonslap run: three-stage piston-slap diagnosis trained on simulation</h1>
 <p>Training study <b>{_esc(R['study'])}</b> ({_esc(cfg['label'])} design, {R['n_cases']['training']} simulated
 cases x {tr['n_variations']} variations = {tr['n_rows']['slap']} slap + {tr['n_rows']['normal']} normal rows;
-{cfg['cycles']} cycles per case), tested on {R['n_cases']['rig']} virtual-rig recordings; variation measured on
+{cfg['cycles']} cycles per case), tested on {R['n_cases']['rig']} recordings of the virtual rig <code>{_esc(str(cfg.get('rig', 'default')))}</code>; variation measured on
 {R['n_cases']['calibration']} separate calibration recordings ({_esc(_variation_note(R))}). Block: <code>{_esc(R['block'])}</code>.</p>
 <ul>{notes}</ul>
 <h2>Targets</h2>{tgt_html}
