@@ -131,6 +131,9 @@ def test_design_from_is_resolved_beside_the_rig_and_refuses_two_designs(tmp_path
                                                         "design": base["design"]}))
     with pytest.raises(ConfigError, match="design_from"):
         load_rig(tmp_path / "both.yaml")
+    (tmp_path / "lost.yaml").write_text(yaml.safe_dump({"name": "lost", "design_from": "nowhere.yaml"}))
+    with pytest.raises(ConfigError, match="design_from.*nowhere"):
+        load_rig(tmp_path / "lost.yaml")
     (tmp_path / "chain.yaml").write_text(yaml.safe_dump({"name": "c2", "design_from": "child.yaml"}))
     with pytest.raises(ConfigError, match="design_from"):
         load_rig(tmp_path / "chain.yaml")

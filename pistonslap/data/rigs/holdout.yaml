@@ -18,7 +18,7 @@ physics:
   combustion.cov_peak_pressure: 0.045    # cycle-to-cycle variation (training: 0)
   combustion.ignition_offset_deg: 1.5    # spark a little more advanced than the model's map
   film.stiffness: 3.0e+5                 # N/m, ring/oil film stiffer than the model's 2e5
-  thermal.piston_temp_rise_K: 40.0       # running clearance: about 21 um less than cold
+  thermal.piston_temp_rise_K: 40.0       # running clearance: about 22 um less than cold
   thermal.liner_temp_rise_K: 30.0
 thermal_spread_K: 10.0
 simulation:
