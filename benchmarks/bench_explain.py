@@ -45,6 +45,7 @@ step, two operating points, one term, one process):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -182,6 +183,27 @@ def truth_window(rec_with, add, eff, spec) -> tuple[float, float]:
     return lo * w, (hi + 1) * w
 
 
+def ring_oracle(recs_with, recs_without, window, spec=None) -> dict:
+    """Could explain's locate step see the added ring at all? Its regions when the model
+    is perfect: each recording compared with itself without the ring (same cycles,
+    gain, noise and tacho), on explain's own yardstick (the recording's cycle scatter
+    and the model floor; the model's own per-cycle spread left out, so an upper bound).
+
+    Returns ``{"iou", "detectable", "n_regions"}``: the best IoU of a region's crank
+    window with ``window`` (deg), and whether it reaches 0.5 - the out-of-library
+    counterpart of the library trials' "truth passes explain's own test".
+    """
+    from pistonslap.explain.features import FeatureSpec, align
+    from pistonslap.explain.locate import compare_all, find_regions
+    spec = spec or FeatureSpec()
+    a = [align(r, spec) for r in recs_with]
+    b = [align(r, spec) for r in recs_without]
+    regions = find_regions(compare_all(a, b), a[0].bands_hz, a[0].window_edges_deg)
+    ious = [circular_iou(tuple(r.crank_deg), tuple(window)) for r in regions]
+    best = max(ious, default=0.0)
+    return {"iou": best, "detectable": best >= 0.5, "n_regions": len(regions)}
+
+
 def circular_iou(a, b, period=720.0) -> float:
     grid = np.arange(0, period, 0.5) + 0.25
 
@@ -222,6 +244,7 @@ def make_recordings(i, seed, ops, workdir: Path, args, plan=None):
     paths = []
     spec = FeatureSpec()
     windows = []
+    with_ring, without_ring = [], []
     for j, (spd, load) in enumerate(ops):
         kw = dict(cycles=args.rec_cycles, warmup_cycles=1, fs=25600.0, seed=int(rng.integers(1 << 30)),
                   block=block, outputs="minimal")
@@ -247,9 +270,17 @@ def make_recordings(i, seed, ops, workdir: Path, args, plan=None):
             windows.append(truth_window(rec, add, values, spec))
         a = rec["accel"]
         x = a.data * nuis["gain"]
-        x = x + rng.normal(0.0, nuis["noise_rel"] * np.std(x), x.size)
+        noise = rng.normal(0.0, nuis["noise_rel"] * np.std(x), x.size)
+        x = x + noise
         rec.channels["accel"] = Channel(x, a.fs, a.unit, a.quantity, a.cylinder, a.location)
         _jitter_tacho(rec, rng, nuis["tacho_jitter_s"])
+        if kind == "out_of_library":
+            # the same recording without the ring, for the detectability oracle only
+            x0 = (a.data - add) * nuis["gain"] + noise
+            bare = dataclasses.replace(rec, channels={**rec.channels, "accel": Channel(
+                x0, a.fs, a.unit, a.quantity, a.cylinder, a.location)}, truth=None)
+            with_ring.append(dataclasses.replace(rec, channels=dict(rec.channels), truth=None))
+            without_ring.append(bare)
         rec.source = "measurement"
         rec.truth = {"benchmark": json.loads(json.dumps(truth))}
         p = workdir / f"op{j}_{int(spd)}rpm_{int(load)}Nm.h5"
@@ -258,6 +289,7 @@ def make_recordings(i, seed, ops, workdir: Path, args, plan=None):
     if windows:
         truth["window_deg"] = windows[len(windows) // 2]
         truth["windows_deg"] = windows
+        truth["oracle"] = ring_oracle(with_ring, without_ring, truth["window_deg"], spec)
     return paths, truth
 
 
@@ -325,6 +357,8 @@ def score(truth: dict, rep: dict) -> dict:
         out["true_window"] = tw
         out["iou"] = max(ious) if ious else 0.0
         out["unexplained_ok"] = bool(ious) and max(ious) >= 0.5
+        # could a perfect model's comparison have located it? (None: trials made before)
+        out["detectable"] = (truth.get("oracle") or {}).get("detectable")
     return out
 
 
@@ -422,6 +456,16 @@ def summarize(rows: list[dict]) -> str:
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
     lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
+    odet = [r for r in oot if r.get("detectable") is not None]
+    if odet:
+        yes = [r for r in odet if r["detectable"]]
+        lines.append(f"  a perfect model's comparison locates the ring (IoU >= 0.5, detectable) in "
+                     f"{frac([r['detectable'] for r in odet])}; of those unexplained with IoU >= 0.5: "
+                     f"{frac([r['unexplained_ok'] for r in yes])}")
+        no = [r for r in odet if not r["detectable"]]
+        if no:
+            lines.append("  not detectable: " + "; ".join(
+                f"trial {r.get('trial', '?')} -> {r['first']}" for r in no))
     # the IoU score does not see a library name given beside the unexplained ring
     forced = [r for r in oot if r.get("found")]
     lines.append(f"out-of-library trials that also named library physics (a forced name): "

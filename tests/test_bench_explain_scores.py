@@ -39,3 +39,38 @@ def test_out_of_library_scores_window_and_forced_name():
     assert "out-of-library unexplained with IoU >= 0.5: 67% (2/3)" in text
     line = next(ln for ln in text.splitlines() if "forced name" in ln)
     assert "33% (1/3)" in line and "trial 2 contact_stiffness" in line
+
+
+def _ring_pair(relative_amplitude):
+    import dataclasses
+    import numpy as np
+    from pistonslap.explain.features import FeatureSpec
+    from pistonslap.signal.envelope import bandpass
+    from pistonslap.signal.synthetic import synthetic_recording
+    bare = synthetic_recording(2000.0, 0.5, bursts=((15.0, 10.0), (195.0, 8.0), (375.0, 9.0), (555.0, 7.0)),
+                               amplitude_jitter=0.3, noise_std=0.5, pressure=True, seed=3)
+    ring = dataclasses.replace(bare, channels=dict(bare.channels))
+    eff = {"crank_deg": 450.0, "frequency_hz": 4000.0, "decay_ms": 1.0,
+           "relative_amplitude": relative_amplitude}
+    ref = float(np.std(bandpass(bare["accel"].data, 25600.0, (2667.0, 6000.0))))
+    add = B._add_impact(ring, eff, ref)
+    return ring, bare, B.truth_window(ring, add, eff, FeatureSpec())
+
+
+def test_ring_oracle_sees_a_loud_ring_and_not_a_faint_one():
+    ring, bare, window = _ring_pair(10.0)
+    assert window[0] <= 450.0 < window[1]
+    loud = B.ring_oracle([ring], [bare], window)
+    assert loud["detectable"] and loud["iou"] >= 0.5
+    ring, bare, window = _ring_pair(1.0)
+    faint = B.ring_oracle([ring], [bare], window)
+    assert not faint["detectable"]
+
+
+def test_out_of_library_detectable_subset_is_summarised():
+    rows = [_ool(0, unexplained=[(200.0, 230.0)]), _ool(1), _ool(2)]
+    for r, d in zip(rows, (True, True, False)):
+        r["detectable"] = d
+    text = B.summarize(rows)
+    assert "locates the ring (IoU >= 0.5, detectable) in 67% (2/3); of those unexplained with IoU >= 0.5: 50% (1/2)" in text
+    assert "not detectable: trial 2" in text
