@@ -409,6 +409,23 @@ def run_trial(i, args, out: Path):
     return s
 
 
+def _detectable_lines(rows, frac, test: str, figures) -> list[str]:
+    """The figures over the trials whose effect the recordings show (``detectable``: the
+    library truth passes explain's own test, an out-of-library ring is located by a perfect
+    model), and the trials that are not; none when no trial says."""
+    det = [r for r in rows if r.get("detectable") is not None]
+    if not det:
+        return []
+    yes = [r for r in det if r["detectable"]]
+    out = [f"  {test} (detectable) in {frac([r['detectable'] for r in det])}; of those: "
+           + ", ".join(f"{name} {frac([r[key] for r in yes])}" for name, key in figures)]
+    no = [r for r in det if not r["detectable"]]
+    if no:
+        out.append("  not detectable: " + "; ".join(
+            f"trial {r.get('trial', '?')} {r['effect']} -> {r['first']}" for r in no))
+    return out
+
+
 def summarize(rows: list[dict]) -> str:
     lines = []
     lib = [r for r in rows if r["kind"] == "library"]
@@ -442,30 +459,13 @@ def summarize(rows: list[dict]) -> str:
                      f"{frac([r['truth_reduction'] >= 0.5 for r in tru])}")
         lines.append("  held-out residual down >= 50% or no more than 10% above the truth model's: "
                      f"{frac([r['held_out_reduction'] >= 0.5 or r['held_out_after'] <= 1.1 * r['held_out_truth'] for r in tru])}")
-    det = [r for r in lib if r.get("detectable") is not None]
-    if det:
-        yes = [r for r in det if r["detectable"]]
-        lines.append(f"  the truth passes explain's own test at the fit points (detectable) in "
-                     f"{frac([r['detectable'] for r in det])}; of those: right physics first "
-                     f"{frac([r['right_first'] for r in yes])}, parameter within 10% "
-                     f"{frac([r['param_ok'] for r in yes])}")
-        no = [r for r in det if not r["detectable"]]
-        if no:
-            lines.append("  not detectable: " + "; ".join(
-                f"trial {r.get('trial', '?')} {r['effect']} -> {r['first']}" for r in no))
+    lines += _detectable_lines(lib, frac, "the truth passes explain's own test at the fit points",
+                               (("right physics first", "right_first"), ("parameter within 10%", "param_ok")))
     lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
     lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
     lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
-    odet = [r for r in oot if r.get("detectable") is not None]
-    if odet:
-        yes = [r for r in odet if r["detectable"]]
-        lines.append(f"  a perfect model's comparison locates the ring (IoU >= 0.5, detectable) in "
-                     f"{frac([r['detectable'] for r in odet])}; of those unexplained with IoU >= 0.5: "
-                     f"{frac([r['unexplained_ok'] for r in yes])}")
-        no = [r for r in odet if not r["detectable"]]
-        if no:
-            lines.append("  not detectable: " + "; ".join(
-                f"trial {r.get('trial', '?')} -> {r['first']}" for r in no))
+    lines += _detectable_lines(oot, frac, "a perfect model's comparison locates the ring (IoU >= 0.5)",
+                               (("unexplained with IoU >= 0.5", "unexplained_ok"),))
     # the IoU score does not see a library name given beside the unexplained ring
     forced = [r for r in oot if r.get("found")]
     lines.append(f"out-of-library trials that also named library physics (a forced name): "

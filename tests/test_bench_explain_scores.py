@@ -72,5 +72,6 @@ def test_out_of_library_detectable_subset_is_summarised():
     for r, d in zip(rows, (True, True, False)):
         r["detectable"] = d
     text = B.summarize(rows)
-    assert "locates the ring (IoU >= 0.5, detectable) in 67% (2/3); of those unexplained with IoU >= 0.5: 50% (1/2)" in text
+    assert ("locates the ring (IoU >= 0.5) (detectable) in 67% (2/3); of those: unexplained with IoU >= 0.5 "
+            "50% (1/2)") in text
     assert "not detectable: trial 2" in text
