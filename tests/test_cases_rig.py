@@ -122,7 +122,8 @@ def test_holdout_rig_runs_the_default_tests_with_other_physics_and_seeds():
 
 def test_design_from_is_resolved_beside_the_rig_and_refuses_two_designs(tmp_path):
     import yaml
-    base = yaml.safe_load(open(load_rig.__globals__["rig_file"]("default")))
+    from pistonslap.cases.rig import rig_file
+    base = yaml.safe_load(rig_file("default").read_text())
     (tmp_path / "mine.yaml").write_text(yaml.safe_dump({**base, "name": "mine", "base_seed": 5}))
     (tmp_path / "child.yaml").write_text(yaml.safe_dump({"name": "child", "design_from": "mine.yaml"}))
     child = load_rig(tmp_path / "child.yaml")
