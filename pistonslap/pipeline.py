@@ -45,8 +45,8 @@ KEEP_CHANNELS = ("accel", "tacho", "pressure_1")
 #: bump when the meaning of a cached stage output changes
 PIPELINE_SCHEMA = 4
 #: what the report holds; a new value rebuilds reports (not the simulations or the model)
-REPORT_VERSION = 5    # 2: per-case notes on the level; 3: on the operating point; 4: interpolation wording;
-#                       5: the crank-window maps' second opinion (detection, cylinder)
+REPORT_VERSION = 6    # 2: per-case notes on the level; 3: on the operating point; 4: interpolation wording;
+#                       5: the crank-window maps' second opinion (detection, cylinder); 6: names its rig
 MARKER = "run.json"
 
 
