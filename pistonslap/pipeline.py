@@ -302,7 +302,15 @@ def resolve_engine(ref: str) -> str:
 def resolve_rig(ref: str) -> str:
     """A rig YAML path for ``ref`` (a path or a bundled rig name), checked to load."""
     from .cases.rig import load_rig
-    return _resolve(ref, load_rig, "--rig", "a rig YAML file or a bundled rig name (default, holdout)")
+    p = Path(ref)
+    ref = str(p.resolve()) if p.suffix else ref
+    try:
+        load_rig(ref)
+    except ConfigError as e:
+        # a rig that is not there is said once (with the bundled names); one that does not load, why
+        allowed = e.allowed if e.field == "rig" else f"a rig YAML file that loads ({e})"
+        raise ConfigError("--rig", ref, allowed) from None
+    return ref
 
 
 def _rig(cfg: RunConfig, block_path: str):

@@ -138,3 +138,10 @@ def test_design_from_is_resolved_beside_the_rig_and_refuses_two_designs(tmp_path
     (tmp_path / "chain.yaml").write_text(yaml.safe_dump({"name": "c2", "design_from": "child.yaml"}))
     with pytest.raises(ConfigError, match="design_from"):
         load_rig(tmp_path / "chain.yaml")
+
+
+def test_an_unknown_rig_is_refused_naming_the_bundled_ones(capsys):
+    from pistonslap.cli import main
+    assert main(["rig", "--config", "nosuch", "--list"]) == 2
+    err = capsys.readouterr().err
+    assert "nosuch" in err and "default, holdout" in err

@@ -121,6 +121,11 @@ def rig_file(name: str = "default") -> Path:
     return RIG_DIR / (name if name.endswith((".yaml", ".yml")) else name + ".yaml")
 
 
+def bundled_rigs() -> list[str]:
+    """Names of the rigs shipped in ``pistonslap/data/rigs`` (``"default"``, ``"holdout"``)."""
+    return sorted(f.stem for f in RIG_DIR.glob("*.yaml"))
+
+
 def _rig_path(path_or_name: str | Path, near: Path | None = None) -> Path:
     p = Path(path_or_name)
     if near is not None and not p.is_absolute() and (near / p).exists():
@@ -138,6 +143,9 @@ def load_rig(path_or_name: str | Path = "default") -> RigConfig:
     physics or chain only runs the same tests without a copy of them.
     """
     p = _rig_path(path_or_name)
+    if not p.is_file():
+        raise ConfigError("rig", str(path_or_name),
+                          f"a rig YAML file or a bundled rig name ({', '.join(bundled_rigs())})")
     data = load_yaml(p)
     base = data.pop("design_from", None)
     if base is not None:
