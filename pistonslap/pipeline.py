@@ -276,13 +276,18 @@ def training_cases(cfg: RunConfig, block_path: str):
     return st, expand_study(st)
 
 
-def _resolve(ref: str, load, field: str, allowed: str) -> str:
-    """A YAML path for ``ref`` (a path or a bundled name), checked to load with ``load``."""
+def _resolve(ref: str, load, field: str, allowed: str, missing: str | None = None) -> str:
+    """A YAML path for ``ref`` (a path or a bundled name), checked to load with ``load``.
+
+    ``missing``: the field of the error ``load`` raises for a file that is not there, whose
+    own "allowed" (e.g. the bundled names) is then said alone instead of nested."""
     p = Path(ref)
     ref = str(p.resolve()) if p.suffix else ref
     try:
         load(ref)
     except (OSError, ValueError) as e:
+        if missing is not None and isinstance(e, ConfigError) and e.field == missing:
+            raise ConfigError(field, ref, e.allowed) from None
         raise ConfigError(field, ref, f"{allowed} ({e})") from None
     return ref
 
@@ -302,15 +307,7 @@ def resolve_engine(ref: str) -> str:
 def resolve_rig(ref: str) -> str:
     """A rig YAML path for ``ref`` (a path or a bundled rig name), checked to load."""
     from .cases.rig import load_rig
-    p = Path(ref)
-    ref = str(p.resolve()) if p.suffix else ref
-    try:
-        load_rig(ref)
-    except ConfigError as e:
-        # a rig that is not there is said once (with the bundled names); one that does not load, why
-        allowed = e.allowed if e.field == "rig" else f"a rig YAML file that loads ({e})"
-        raise ConfigError("--rig", ref, allowed) from None
-    return ref
+    return _resolve(ref, load_rig, "--rig", "a rig YAML file that loads", missing="rig")
 
 
 def _rig(cfg: RunConfig, block_path: str):

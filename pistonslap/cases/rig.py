@@ -151,11 +151,11 @@ def load_rig(path_or_name: str | Path = "default") -> RigConfig:
     if base is not None:
         if "design" in data:
             raise ConfigError("rig.design_from", base, f"either design_from or design in {p}, not both")
-        try:
-            src = load_yaml(_rig_path(str(base), p.resolve().parent))
-        except ConfigError:
+        q = _rig_path(str(base), p.resolve().parent)
+        if not q.is_file():
             raise ConfigError("rig.design_from", base, "a rig YAML beside this one or a bundled rig "
-                              "name") from None
+                              f"name ({', '.join(bundled_rigs())})")
+        src = load_yaml(q)   # a malformed one says so itself
         if "design_from" in src:
             raise ConfigError("rig.design_from", base, "a rig with a design of its own (no chains)")
         data["design"] = src.get("design")
