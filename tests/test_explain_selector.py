@@ -589,3 +589,72 @@ def test_replicate_setting_is_checked():
     from pistonslap.config import ConfigError
     with pytest.raises(ConfigError, match="replicate"):
         SelectorSettings(replicate="sometimes")
+
+
+class _Tick(ModelCandidate):
+    name = "tick"
+    parameters = (Parameter("t", "deg", 0.0, 10.0, 0.0),)
+
+
+class _PressureProblem(_AnalyticProblem):
+    """The knob's vibration effect, a large vibration pattern no candidate models, and a
+    "tick" that moves only the cylinder-pressure peak angle (as a tacho edge off TDC)."""
+
+    def __init__(self, tick_true=5.0, knob_true=4.0, leftover=2.0):
+        super().__init__(knob_true, 0.8, n=200, noise=0.0)
+        self.library = {"knob": _Knob(), "tick": _Tick()}
+        self.leftover = leftover * np.cos(np.linspace(0, 3 * np.pi, 200) * 7.3)
+        self.tick_true = tick_true
+
+    def _comp(self, model):
+        c = super()._comp(model)
+        c.z = c.z + self.leftover[None, :]
+        t = model.get("tick", {}).get("t", 0.0)
+        c.pressure_z = np.array([0.0, 1.2 * (self.tick_true - t)])
+        return c
+
+
+def _pressure_run(**settings):
+    prob = _PressureProblem()
+    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.6, refine_1d=4,
+                                               fit_score_ratio=0.0, **settings))
+    return sel, sel.select()
+
+
+def test_a_later_term_may_be_judged_on_the_pressure_mismatch_it_explains():
+    # after the knob, what is left is mostly vibration no candidate models: the tick removes
+    # ~8 % of it, but all of the (significant) pressure-angle mismatch, and is added
+    sel, res = _pressure_run()
+    assert list(res.model) == ["knob", "tick"]
+    assert res.model["tick"]["t"] == pytest.approx(5.0, abs=0.3)
+    add = [h for h in sel.history if h["step"] == "add"]
+    assert add[1]["explained"] < 0.1 and add[1]["explained_pressure"] > 0.9
+    assert sel.evidence["tick"]["explained_pressure"] > 0.9
+    # the same decision with the rule off: vibration and pressure judged as one
+    sel2, res2 = _pressure_run(pressure_share=False)
+    assert list(res2.model) == ["knob"]
+    rej = [h for h in sel2.history if h["step"] == "reject" and h["candidate"] == "tick"]
+    assert rej and rej[0]["explained"] < 0.1
+
+
+def test_the_first_term_is_judged_on_the_whole_located_excess():
+    # no knob effect: the tick is the only candidate that helps, but as a first term it
+    # explains ~8 % of the located excess and is not named, pressure or not
+    prob = _PressureProblem(knob_true=0.0)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.6, refine_1d=4,
+                                               fit_score_ratio=0.0))
+    res = sel.select()
+    assert res.model == {}
+    rej = [h for h in sel.history if h["step"] == "reject" and h["candidate"] == "tick"]
+    assert rej and rej[0]["explained_pressure"] > 0.9
+
+
+def test_a_pressure_mismatch_within_noise_does_not_count():
+    # the angle's z at 1.2 (under the Bonferroni z of the two pressure means): no pressure
+    # share is computed and the tick is judged on the located excess alone
+    prob = _PressureProblem(tick_true=1.0)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.6, refine_1d=4,
+                                               fit_score_ratio=0.0))
+    knob = sel.fit(["knob"], [{"knob": {"k": v}} for v in (2.0, 5.0, 8.0)])
+    f = sel.fit(["knob", "tick"], [{**knob.model, "tick": {"t": 1.0}}])
+    assert sel.pressure_explained(sel.absent(knob, "tick"), f, knob) is None

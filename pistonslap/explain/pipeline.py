@@ -390,7 +390,7 @@ def _reference_test(selector, model: dict) -> dict:
     explained = selector.explained_share(ref, f, selector.excess_on_mask(base.comparisons))
     return {"candidate": name, "lr_drop": float(drop), "lr_threshold": float(thr),
             "explained": float(explained),
-            "passes": bool(drop >= thr and explained >= selector.st.min_explained)}
+            "passes": bool(drop >= thr and selector.share_passes(explained, None, later=False))}
 
 
 def _fmt(x):

@@ -254,15 +254,17 @@ def _decisions_html(history: list) -> list:
     def num(v):
         return "" if v is None else f"{v:.1f}" if isinstance(v, (int, float)) else e(str(v))
     out = ["<h2>Decisions</h2><p>Each candidate that reached the test: its likelihood-ratio drop "
-           "against the threshold, the share of the located excess it explains, and (one fit "
-           "point) the drop again on the next simulated cycles.</p><table><tr><th>step</th>"
+           "against the threshold, the share of the located excess it explains (and, where the "
+           "model so far leaves a significant cylinder-pressure mismatch, the share of that), and "
+           "(one fit point) the drop again on the next simulated cycles.</p><table><tr><th>step</th>"
            "<th>candidate</th><th>LR drop</th><th>threshold</th><th>explains</th>"
            "<th>next cycles</th><th>threshold</th></tr>"]
     for h in rows:
-        ex = h.get("explained")
+        ex, exp = h.get("explained"), h.get("explained_pressure")
+        exs = "" if ex is None else f"{ex:.0%}" + ("" if exp is None else f" (pressure {exp:.0%})")
         out.append(f"<tr><td>{e(h['step'])}</td><td>{e(str(h.get('candidate', '')))}</td>"
                    f"<td>{num(h.get('lr_drop'))}</td><td>{num(h.get('lr_threshold'))}</td>"
-                   f"<td>{'' if ex is None else f'{ex:.0%}'}</td>"
+                   f"<td>{e(exs)}</td>"
                    f"<td>{num(h.get('replication_drop'))}</td><td>{num(h.get('replication_threshold'))}</td></tr>")
     out.append("</table>")
     return out

@@ -31,7 +31,8 @@ The loop (after the toy checks in the project notes):
    neighbouring cells, :meth:`Selector.set_phi`), passes the likelihood-ratio
    test at family-wise level ``alpha`` with a Bonferroni correction over the
    candidates screened, its CI95 excludes "absent", it removes at least
-   ``min_explained`` of the located excess the model so far leaves, and the
+   ``min_explained`` of the located excess the model so far leaves (or of a
+   significant mean cylinder-pressure mismatch, ``pressure_share``), and the
    effective BIC drops, and - when the fit rests on one operating point
    (``replicate``) - it passes the test again, unadjusted, on the next block of
    simulated cycles (:meth:`Selector.replication_drop`);
@@ -83,6 +84,14 @@ class SelectorSettings:
     bic_margin: float = 0.0      #: extra (effective) BIC drop needed to add a term
     #: share of the located excess chi2 still unexplained (before the step) a new term must remove
     min_explained: float = 0.6
+    #: a term after the first may instead remove that share of the *mean cylinder-pressure*
+    #: mismatch (peak, angle) at the fit points, when the model so far leaves that
+    #: significant: pressure is another sensor, so a term that accounts for it (a tacho edge
+    #: off TDC, spark timing) is evidence of its own even when vibration differences no
+    #: candidate models outweigh it; it must not make the located vibration excess worse.
+    #: The first term is always judged on the whole located excess (what the mismatch is
+    #: mainly about). False: later terms judged so too
+    pressure_share: bool = True
     alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
     screen_grid: int = 4         #: grid points screening a one-parameter model candidate (0: probe)
@@ -332,6 +341,31 @@ class Selector:
         if remaining <= 1e-9:
             return 0.0
         return (self.excess_on_mask(without.comparisons) - self.excess_on_mask(with_.comparisons)) / remaining
+
+    def pressure_explained(self, without: FitResult, with_: FitResult, current: FitResult) -> float | None:
+        """Share of the mean cylinder-pressure mismatch (peak and its angle, chi2 over its
+        expectation) at the fit points that adding a term removes, from its "absent"
+        reference ``without`` to ``with_``; None when ``current`` (the model before the
+        step) leaves no significant pressure mismatch or there is no pressure."""
+        from .locate import pressure_significant
+        comps = current.comparisons
+        if not {"peak_pressure", "peak_angle"} & set(pressure_significant(comps, self.st.alpha)):
+            return None
+
+        def e(cs):
+            return sum(float(np.sum(c.pressure_z ** 2)) for c in cs)
+        remaining = e(comps) - sum(c.pressure_z.size for c in comps)
+        if remaining <= 1e-9:
+            return None
+        return (e(without.comparisons) - e(with_.comparisons)) / remaining
+
+    def share_passes(self, explained: float, pressure: float | None, later: bool) -> bool:
+        """The ``min_explained`` rule: of the located excess, or - for a ``later`` term
+        (the model has one already) - of a significant pressure mismatch without losing
+        on the located excess (``pressure_share``)."""
+        m = self.st.min_explained
+        return explained >= m or (later and self.st.pressure_share and pressure is not None
+                                  and pressure >= m and explained >= 0.0)
 
     def excess_on_mask(self, comps) -> float:
         if self.sig_mask is None:
@@ -1042,13 +1076,16 @@ class Selector:
             for i in order:
                 d_bic, f, name, ref, drop = scored[i]
                 thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
+                explained_p = None
                 if drop < thr or d_bic >= -st.bic_margin:
                     verdicts = (False, None, 0.0)
                 else:
                     self.widen_ci(f, name)
                     excludes = self._ci_excludes_nominal(f, name)
                     explained = self.explained_share(ref, f, remaining)
-                    verdicts = (explained >= st.min_explained and excludes, excludes, explained)
+                    explained_p = self.pressure_explained(ref, f, cur)
+                    verdicts = (self.share_passes(explained, explained_p, bool(cur.model))
+                                and excludes, excludes, explained)
                 ok, excludes, explained = verdicts
                 rep = rep_thr = None
                 if ok:
@@ -1057,6 +1094,8 @@ class Selector:
                     ok = rep is None or rep >= rep_thr
                 self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
                                      "chi2": f.chi2, "bic": f.bic, "explained": explained,
+                                     **({} if explained_p is None else
+                                        {"explained_pressure": explained_p}),
                                      "lr_drop": drop, "lr_threshold": thr, "candidate": name,
                                      **({} if rep is None else {"replication_drop": rep,
                                                                 "replication_threshold": rep_thr})})
@@ -1064,7 +1103,10 @@ class Selector:
                     break
                 self.progress(f"  addition {name} does not pass (LR drop {drop:.1f} vs "
                               f"{thr:.1f}, dBIC {d_bic:.1f}, explains {explained:.0%} "
-                              f"of the located excess, CI95 excludes 'absent': {excludes}"
+                              f"of the located excess"
+                              + ("" if explained_p is None else
+                                 f" and {explained_p:.0%} of the pressure mismatch")
+                              + f", CI95 excludes 'absent': {excludes}"
                               + (f", on the next simulated cycles {rep:.1f} vs {rep_thr:.1f}"
                                  if rep is not None else "") + ")")
             if not ok:
@@ -1075,6 +1117,8 @@ class Selector:
                           + (f"{rep:.1f} on the next simulated cycles ({rep_thr:.1f}), " if rep is not None else "")
                           + f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
             f.evidence_step = {"delta_bic": d_bic, "explained": explained,
+                               **({} if explained_p is None else
+                                  {"explained_pressure": explained_p}),
                                "tied_with": {n: float(d) for n, d in tied},
                                "lr_chi2_drop": drop, "lr_threshold": thr,
                                **({} if rep is None else {"replication_lr_drop": rep,
