@@ -8,7 +8,11 @@ on them with the nominal engine:
 - library trials: one library effect, chosen at random, at a random magnitude;
 - null trials: nothing changed;
 - out-of-library trials: an extra impact (a damped ring) at a fixed crank
-  angle in every cycle, like valve seating.
+  angle in every cycle, like valve seating;
+- with ``--mixed``, every trial instead carries two effects at once: one
+  library effect of the piston and its film (``MIXED_EFFECTS``), and a tacho
+  edge 1.5-4 deg off cylinder 1's TDC (``tacho_offset``); scored on both
+  being named (run with ``--max-terms 2``).
 
 Nuisances in every trial: white noise, a sensor gain error, tacho jitter,
 cycle-to-cycle combustion variation (COV 1 %) and a block whose modal
@@ -71,6 +75,10 @@ LIB_EFFECTS = {
     "sensor_resonance": lambda r: {"frequency_hz": float(r.uniform(2500, 9000)),
                                    "damping_ratio": float(r.uniform(0.03, 0.1))},
 }
+#: the model effects of ``--mixed`` trials: they act on the slap, not on cylinder pressure,
+#: so the second effect (a tacho edge off TDC) is what the pressure channel shows
+MIXED_EFFECTS = ("clearance", "contact_stiffness", "film_damping", "film_stiffness", "pin_friction",
+                 "pin_offset")
 #: the parameter scored for each effect
 KEY_PARAM = {"pin_offset": "pin_offset", "pin_friction": "friction_coefficient",
              "clearance": "clearance_scale", "ignition_timing": "ignition_offset_deg",
@@ -97,8 +105,18 @@ def coarse_block_yaml(path: Path) -> str:
     return str(path)
 
 
-def trial_plan(i: int, seed: int):
-    """(kind, effect name or None, values, rng) of trial ``i``: 60 % library, 20 % null, 20 % out."""
+def trial_plan(i: int, seed: int, mixed: bool = False):
+    """(kind, effect name or None, values, rng) of trial ``i``: 60 % library, 20 % null, 20 % out.
+
+    ``mixed``: kind "mixed", a :data:`MIXED_EFFECTS` effect's values plus
+    ``tacho_offset_deg`` (the crank angle of the tacho edge, +-1.5-4 deg).
+    """
+    if mixed:
+        rng = np.random.default_rng([seed, i, 2])
+        name = MIXED_EFFECTS[int(rng.integers(len(MIXED_EFFECTS)))]
+        values = LIB_EFFECTS[name](rng)
+        values["tacho_offset_deg"] = float(rng.choice([-1, 1]) * rng.uniform(1.5, 4.0))
+        return "mixed", name, values, rng
     rng = np.random.default_rng([seed, i])
     u = (i * 0.618034 + (seed % 7) * 0.1) % 1.0   # low-discrepancy: kinds well mixed for few trials
     if u < 0.2:
@@ -112,13 +130,14 @@ def trial_plan(i: int, seed: int):
     return "library", name, LIB_EFFECTS[name](rng), rng
 
 
-def _jitter_tacho(rec, rng, jitter_s: float):
-    """Rebuild the tacho as 5 V pulses at the original edges plus Gaussian timing jitter."""
+def _jitter_tacho(rec, rng, jitter_s: float, offset_deg: float = 0.0):
+    """Rebuild the tacho as 5 V pulses at the original edges plus Gaussian timing jitter,
+    the edges moved to crank angle ``offset_deg`` (negative: before TDC)."""
     from pistonslap.recording import Channel
     from pistonslap.signal.tacho import tacho_pulses
     ch = rec["tacho"]
     t = tacho_pulses(ch.data, ch.fs)
-    t = t + rng.normal(0.0, jitter_s, t.size)
+    t = t + rng.normal(0.0, jitter_s, t.size) + offset_deg / (6.0 * rec.speed_rpm)
     n = ch.data.size
     x = np.zeros(n)
     width = int(0.0005 * ch.fs) + 1
@@ -225,16 +244,22 @@ def make_recordings(i, seed, ops, workdir: Path, args, plan=None):
     from pistonslap.explain.features import FeatureSpec
     from pistonslap.explain.library import library_by_name
     from pistonslap.recording import Channel
-    kind, name, values, rng = plan or trial_plan(i, seed)
+    kind, name, values, rng = plan or trial_plan(i, seed, getattr(args, "mixed", False))
     eng = default_engine()
+    tacho_deg = 0.0
+    if kind == "mixed":
+        values = dict(values)
+        tacho_deg = values.pop("tacho_offset_deg")
     truth = {"kind": kind, "effect": name or "none", "values": values}
+    if kind == "mixed":
+        truth["tacho_offset_deg"] = tacho_deg
     nuis = {"noise_rel": float(rng.uniform(0.02, 0.06)), "gain": float(rng.uniform(0.8, 1.25)),
             "tacho_jitter_s": float(rng.uniform(2e-6, 1e-5)), "cov": 0.01,
             "block_damping_factor": float(1.0 + rng.choice([-1, 1]) * rng.uniform(0.05, 0.15))}
     truth["nuisances"] = nuis
     truth_eng = eng.with_overrides({"combustion.cov_peak_pressure": nuis["cov"]})
     filt = None
-    if kind == "library":
+    if kind in ("library", "mixed"):
         cand = library_by_name([name], eng)[0]
         if cand.kind == "model":
             truth_eng = cand.apply(truth_eng, values)
@@ -273,7 +298,7 @@ def make_recordings(i, seed, ops, workdir: Path, args, plan=None):
         noise = rng.normal(0.0, nuis["noise_rel"] * np.std(x), x.size)
         x = x + noise
         rec.channels["accel"] = Channel(x, a.fs, a.unit, a.quantity, a.cylinder, a.location)
-        _jitter_tacho(rec, rng, nuis["tacho_jitter_s"])
+        _jitter_tacho(rec, rng, nuis["tacho_jitter_s"], tacho_deg)
         if kind == "out_of_library":
             # the same recording without the ring, for the detectability oracle only
             x0 = (a.data - add) * nuis["gain"] + noise
@@ -329,7 +354,9 @@ def score(truth: dict, rep: dict) -> dict:
            "held_out_excess_reduction": red_excess, "verdict": rep["verdict"],
            "held_out_before": hb, "held_out_after": ha, "held_out_truth": ht,
            "truth_reduction": (1 - ht / hb) if (hb and ht is not None) else None}
-    if kind == "library":
+    if kind == "mixed":
+        out.update(_score_mixed(truth, found))
+    elif kind == "library":
         out["right_first"] = first == truth["effect"]
         # could these recordings tell the truth from noise at all? explain's own forward
         # test of the true term at the fit points (None: a report without it)
@@ -362,6 +389,29 @@ def score(truth: dict, rep: dict) -> dict:
     return out
 
 
+def _param_ok(name: str, fitted: float, true: float) -> bool:
+    return abs(fitted - true) <= (1.0 if name == "ignition_timing" else 0.1 * abs(true))
+
+
+def _score_mixed(truth: dict, found: list) -> dict:
+    """Both effects of a mixed trial: the model effect (named first, parameter within 10 %)
+    and the tacho edge (named, within 1 deg)."""
+    by = {f["physics"]: f for f in found}
+    name, kp = truth["effect"], KEY_PARAM[truth["effect"]]
+    out = {"right_first": bool(found) and found[0]["physics"] == name, "effect_named": name in by,
+           "tacho_named": "tacho_offset" in by, "true_tacho_deg": truth["tacho_offset_deg"]}
+    out["param_ok"] = name in by and _param_ok(name, by[name]["parameters"][kp]["value"],
+                                               truth["values"][kp])
+    if out["tacho_named"]:
+        v = by["tacho_offset"]["parameters"]["tacho_offset_deg"]["value"]
+        out["fitted_tacho_deg"] = v
+        out["tacho_ok"] = abs(v - truth["tacho_offset_deg"]) <= 1.0
+    else:
+        out["tacho_ok"] = False
+    out["both_ok"] = bool(out["effect_named"] and out["tacho_ok"])
+    return out
+
+
 def run_trial(i, args, out: Path):
     from pistonslap.engine_model import default_engine
     from pistonslap.explain import pipeline
@@ -389,13 +439,19 @@ def run_trial(i, args, out: Path):
     st = pipeline.ExplainSettings(sim=SimSettings(cycles=args.cycles, block=args.block, step_s=args.step_s),
                                   selector=SelectorSettings(max_terms=args.max_terms,
                                                             shortlist=args.shortlist,
+                                                            pressure_share=not getattr(
+                                                                args, "no_pressure_share", False),
                                                             **({} if args.screen_grid is None else
                                                                {"screen_grid": args.screen_grid})),
-                                  workers=args.workers, cache_dir=str(out / "sim_cache"))
+                                  workers=args.workers,
+                                  cache_dir=str(getattr(args, "cache", None) or out / "sim_cache"))
     t1 = time.perf_counter()
     # the truth model as explain's library writes it (null: the model as given), scored
     # beside the fit: the held-out residual a perfect answer would leave
     ref = {"truth": ({truth["effect"]: truth["values"]} if truth["kind"] == "library" else {})}
+    if truth["kind"] == "mixed":
+        ref["truth"] = {truth["effect"]: truth["values"],
+                        "tacho_offset": {"tacho_offset_deg": truth["tacho_offset_deg"]}}
     rep = pipeline.explain(default_engine(), recs, work / "explain", st, reference_models=ref,
                            progress=(lambda m: print(f"    {m}", flush=True)) if args.verbose else None)
     t_exp = time.perf_counter() - t1
@@ -431,6 +487,9 @@ def summarize(rows: list[dict]) -> str:
     lib = [r for r in rows if r["kind"] == "library"]
     nul = [r for r in rows if r["kind"] == "null"]
     oot = [r for r in rows if r["kind"] == "out_of_library"]
+    mix = [r for r in rows if r["kind"] == "mixed"]
+    if mix and len(mix) == len(rows):
+        return summarize_mixed(mix)
     lines.append(f"trials: {len(rows)} (library {len(lib)}, null {len(nul)}, out-of-library {len(oot)})")
     # confusion table: truth -> first named
     truths = sorted({r["effect"] for r in rows})
@@ -494,6 +553,29 @@ def summarize(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def summarize_mixed(rows: list[dict]) -> str:
+    """Figures of ``--mixed`` trials (a model effect plus a tacho edge off TDC)."""
+    def frac(xs):
+        xs = [bool(x) for x in xs]
+        return f"{np.mean(xs):.0%} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 trials)"
+    lines = [f"mixed trials: {len(rows)} (a piston/film effect and a tacho edge off TDC in each)",
+             f"model effect named first: {frac([r['right_first'] for r in rows])}",
+             f"model effect named: {frac([r['effect_named'] for r in rows])}; its parameter within "
+             f"10%: {frac([r['param_ok'] for r in rows])}",
+             f"tacho offset named: {frac([r['tacho_named'] for r in rows])}; within 1 deg: "
+             f"{frac([r['tacho_ok'] for r in rows])}",
+             f"both named (tacho within 1 deg): {frac([r['both_ok'] for r in rows])}"]
+    red = [r["held_out_reduction"] for r in rows if r.get("held_out_reduction") is not None]
+    if red:
+        lines.append(f"held-out residual down >= 50%: {frac([x >= 0.5 for x in red])}; median "
+                     f"reduction {np.median(red):.0%}")
+    for r in rows:
+        lines.append(f"  trial {r.get('trial', '?')}: {r['effect']} + tacho "
+                     f"{r['true_tacho_deg']:+.1f} deg -> {', '.join(r['found']) or r['first']}"
+                     + (f" (tacho {r['fitted_tacho_deg']:+.1f} deg)" if r.get("tacho_named") else ""))
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=20)
@@ -513,6 +595,11 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--summary", action="store_true", help="only summarise finished trials")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--mixed", action="store_true",
+                    help="two effects per trial: a piston/film effect and a tacho edge off TDC")
+    ap.add_argument("--no-pressure-share", action="store_true",
+                    help="judge later terms on the located excess only (SelectorSettings.pressure_share)")
+    ap.add_argument("--cache", default=None, help="simulation cache folder (default OUT/sim_cache)")
     ap.add_argument("--coarse-block", action="store_true",
                     help="use a coarse block (first-order mesh, 6 kHz reduction) written to OUT")
     args = ap.parse_args(argv)
@@ -530,7 +617,7 @@ def main(argv=None):
                     row.update(score(row["truth"], json.loads(rp.read_text())))
                 rows.append(row)
             continue
-        kind, name, values, _ = trial_plan(i, args.seed)
+        kind, name, values, _ = trial_plan(i, args.seed, args.mixed)
         print(f"trial {i}: running ({'cached' if fn.exists() else 'new'})", flush=True)
         r = run_trial(i, args, out)
         print(f"trial {i}: truth {r['effect']} -> first {r['first']} ({r['verdict']}); "

@@ -75,3 +75,33 @@ def test_out_of_library_detectable_subset_is_summarised():
     assert ("locates the ring (IoU >= 0.5) (detectable) in 67% (2/3); of those: unexplained with IoU >= 0.5 "
             "50% (1/2)") in text
     assert "not detectable: trial 2" in text
+
+
+def _mixed(trial, found):
+    truth = {"kind": "mixed", "effect": "pin_offset", "values": {"pin_offset": 1.0e-3},
+             "tacho_offset_deg": -2.5}
+    rep = _report()
+    rep["found"] = [{"physics": n, "parameters": {k: {"value": v}}} for n, k, v in found]
+    r = B.score(truth, rep)
+    r.update({"trial": trial, "seconds_explain": 1.0, "timing": {}})
+    return r
+
+
+def test_mixed_trials_score_both_effects():
+    both = _mixed(0, [("pin_offset", "pin_offset", 1.05e-3), ("tacho_offset", "tacho_offset_deg", -2.1)])
+    far = _mixed(1, [("pin_offset", "pin_offset", 1.3e-3), ("tacho_offset", "tacho_offset_deg", -0.5)])
+    one = _mixed(2, [("pin_offset", "pin_offset", 0.98e-3)])
+    assert both["right_first"] and both["param_ok"] and both["tacho_ok"] and both["both_ok"]
+    assert far["tacho_named"] and not far["tacho_ok"] and not far["param_ok"] and not far["both_ok"]
+    assert one["right_first"] and one["param_ok"] and not one["tacho_named"] and not one["both_ok"]
+    text = B.summarize([both, far, one])
+    assert "both named (tacho within 1 deg): 33% (1/3)" in text
+    assert "tacho offset named: 67% (2/3); within 1 deg: 33% (1/3)" in text
+
+
+def test_mixed_trials_draw_a_slap_effect_and_a_tacho_edge():
+    for i in range(6):
+        kind, name, values, _ = B.trial_plan(i, 31, mixed=True)
+        assert kind == "mixed" and name in B.MIXED_EFFECTS
+        assert 1.5 <= abs(values["tacho_offset_deg"]) <= 4.0
+    assert B.trial_plan(0, 31, mixed=True)[2] == B.trial_plan(0, 31, mixed=True)[2]
