@@ -193,10 +193,20 @@ def from_mapping(cls, data: Mapping[str, Any] | None, field: str = ""):
         raise
 
 
+#: field metadata: leave the field out of :func:`to_mapping` while it holds its default. For
+#: fields added after content keys were in use (engines are hashed into case ids): an engine
+#: that does not use the field keeps its ids, and its cached simulations stay valid
+OMIT_DEFAULT = {"omit_default": True}
+
+
 def to_mapping(obj) -> Any:
-    """Plain-data form of a (nested) dataclass, suitable for YAML or JSON."""
+    """Plain-data form of a (nested) dataclass, suitable for YAML or JSON.
+
+    Fields whose metadata is :data:`OMIT_DEFAULT` are left out while at their default.
+    """
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if not (f.metadata.get("omit_default") and getattr(obj, f.name) == f.default)}
     if isinstance(obj, (list, tuple)):
         return [to_mapping(v) for v in obj]
     if isinstance(obj, dict):

@@ -334,3 +334,29 @@ def test_align_fills_in_a_dropped_tacho_pulse_and_keeps_the_cycles_around_a_gap(
     assert any("pulses left out" in n for n in dropped.notes)
     assert 2 <= dropped.n_cycles < full.n_cycles
     assert not any("left out" in n or "filled in" in n for n in full.notes)
+
+
+def test_a_clearance_change_moves_every_gap_by_the_same_amount():
+    # a warm engine is tighter by the same um in a worn cylinder as in a normal one: an updated
+    # model's 3x cylinder runs at 3 normal + change, not 3x the changed gap
+    from pistonslap.engine_model import default_engine
+    from pistonslap.explain.library import library_by_name
+    eng = default_engine().with_overrides({"clearance.factors": [3.0, 1.0, 1.0, 1.0]})
+    c = library_by_name(["clearance"], eng)[0]
+    upd = c.apply(eng, {"clearance_scale": 0.7})
+    n = eng.clearance.normal
+    assert upd.radial_clearance(2) == pytest.approx(0.7 * n)      # a normal cylinder: scaled
+    assert upd.radial_clearance(1) == pytest.approx(3 * n - 0.3 * n)
+    assert upd.clearance.normal == n and upd.clearance.running_change == pytest.approx(-0.3 * n)
+    # written to the engine mapping only when set: engines without it keep their case ids
+    assert "running_change" not in eng.to_dict()["clearance"]
+    assert upd.to_dict()["clearance"]["running_change"] == pytest.approx(-0.3 * n)
+    from pistonslap.engine_model.engine import Engine
+    assert Engine.from_dict(upd.to_dict()).radial_clearance(1) == pytest.approx(2.7 * n)
+
+
+def test_a_running_change_that_closes_the_gap_is_refused():
+    from pistonslap.config import ConfigError
+    from pistonslap.engine_model import default_engine
+    with pytest.raises(ConfigError, match="running_change"):
+        default_engine().with_overrides({"clearance.running_change": -6e-5})

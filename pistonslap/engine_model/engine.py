@@ -21,7 +21,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from ..config import (ConfigError, check_permutation, check_positive, check_range,
+from ..config import (OMIT_DEFAULT, ConfigError, check_permutation, check_positive, check_range,
                       from_mapping, load_yaml, replace_path, to_mapping)
 
 
@@ -89,12 +89,18 @@ class Clearance:
     normal: float = 5.0e-5      #: m, normal radial clearance (seed: 0.05 mm)
     #: per-cylinder clearance as a multiple of ``normal`` (a worn cylinder: 3 or 6)
     factors: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    #: m, added to every cylinder's running clearance whatever its factor (negative: tighter):
+    #: what ``explain``'s ``clearance`` finds on a running engine. A warm engine's gap is
+    #: smaller by the same few um in a worn cylinder as in a normal one, so a 3x cylinder of
+    #: an updated model runs at ``3 normal + running_change``, not at 3x the changed gap
+    running_change: float = field(default=0.0, metadata=OMIT_DEFAULT)
 
     def __post_init__(self):
         check_positive("normal", self.normal)
         check_range("normal", self.normal, 0, 2e-3, lo_open=True)
         for i, f in enumerate(self.factors):
             check_range(f"factors[{i}]", f, 0, 50, lo_open=True)
+        check_range("running_change", self.running_change, -self.normal, 2e-3, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -293,13 +299,16 @@ class Engine:
         return self.firing_tdc_deg(cylinder) % 360.0
 
     def radial_clearance(self, cylinder: int) -> float:
-        """m, running clearance of ``cylinder``: normal x factor, less thermal growth.
+        """m, running clearance of ``cylinder``: normal x factor + ``running_change``, less
+        thermal growth.
 
         Thermal growth: the piston grows by alpha_p dT_p D/2 and the liner by
         alpha_l dT_l D/2 (radial); the clearance changes by their difference.
         Never below 1 um (a seized piston is out of scope).
         """
         c = self.clearance.normal * self.clearance.factors[cylinder - 1]
+        if self.clearance.running_change:
+            c += self.clearance.running_change
         t = self.thermal
         c += (t.alpha_liner * t.liner_temp_rise_K - t.alpha_piston * t.piston_temp_rise_K) * self.bore / 2
         return max(c, 1e-6)

@@ -199,13 +199,21 @@ class PinFriction(ModelCandidate):
 
 
 class ClearanceChange(ModelCandidate):
-    """Running clearance differs from the nominal (thermal state, wear): all cylinders scaled."""
+    """Running clearance differs from the nominal (thermal state, wear).
+
+    ``clearance_scale`` is a normal cylinder's running clearance over the nominal normal
+    clearance; every cylinder's gap changes by the same amount, ``(scale - 1) x normal``
+    (``clearance.running_change``): a warm engine is tighter by the same few um in a worn
+    cylinder as in a normal one, so an updated model's 3x cylinder is not scaled with it.
+    On normal-clearance recordings the two readings are the same.
+    """
     name = "clearance"
     parameters = (Parameter("clearance_scale", "1", 0.4, 4.0, 1.0, scale="log"),)
     signature = "cold/worn: larger gap, louder and later impacts; hot: quieter"
 
     def overrides(self, engine, v):
-        return {"clearance.normal": engine.clearance.normal * v["clearance_scale"]}
+        c = engine.clearance
+        return {"clearance.running_change": c.running_change + (v["clearance_scale"] - 1.0) * c.normal}
 
 
 class IgnitionTiming(ModelCandidate):
