@@ -45,6 +45,12 @@ step, two operating points, one term, one process):
         --step-s 3.90625e-05 --rec-cycles 3 --max-terms 1 --shortlist 3 --workers 1 \
         --out /tmp/bench7
     python benchmarks/bench_explain.py --summary --trials 25 --out /tmp/bench7
+
+Two effects per trial (the README's "Two effects at once"):
+
+    python benchmarks/bench_explain.py --mixed --trials 10 --ops 2 --coarse-block \
+        --step-s 3.90625e-05 --rec-cycles 3 --max-terms 2 --shortlist 3 --workers 1 \
+        --seed 31 --out /tmp/bench_mixed
 """
 from __future__ import annotations
 
