@@ -376,10 +376,7 @@ def score(truth: dict, rep: dict) -> dict:
             if ci:
                 out["ci95"] = ci
                 out["ci_covers"] = bool(ci[0] <= tv <= ci[1])
-            if truth["effect"] == "ignition_timing":
-                out["param_ok"] = abs(fv - tv) <= 1.0
-            else:
-                out["param_ok"] = abs(fv - tv) <= 0.1 * abs(tv)
+            out["param_ok"] = _param_ok(truth["effect"], fv, tv)
         else:
             out["param_ok"] = False
     elif kind == "null":
@@ -396,7 +393,13 @@ def score(truth: dict, rep: dict) -> dict:
 
 
 def _param_ok(name: str, fitted: float, true: float) -> bool:
+    """The issue's parameter score: within 10 % (timing within 1 deg of crank angle)."""
     return abs(fitted - true) <= (1.0 if name == "ignition_timing" else 0.1 * abs(true))
+
+
+def _frac(xs) -> str:
+    xs = [bool(x) for x in xs]
+    return f"{np.mean(xs):.0%} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 trials)"
 
 
 def _score_mixed(truth: dict, found: list) -> dict:
@@ -471,7 +474,7 @@ def run_trial(i, args, out: Path):
     return s
 
 
-def _detectable_lines(rows, frac, test: str, figures) -> list[str]:
+def _detectable_lines(rows, test: str, figures) -> list[str]:
     """The figures over the trials whose effect the recordings show (``detectable``: the
     library truth passes explain's own test, an out-of-library ring is located by a perfect
     model), and the trials that are not; none when no trial says."""
@@ -479,8 +482,8 @@ def _detectable_lines(rows, frac, test: str, figures) -> list[str]:
     if not det:
         return []
     yes = [r for r in det if r["detectable"]]
-    out = [f"  {test} (detectable) in {frac([r['detectable'] for r in det])}; of those: "
-           + ", ".join(f"{name} {frac([r[key] for r in yes])}" for name, key in figures)]
+    out = [f"  {test} (detectable) in {_frac([r['detectable'] for r in det])}; of those: "
+           + ", ".join(f"{name} {_frac([r[key] for r in yes])}" for name, key in figures)]
     no = [r for r in det if not r["detectable"]]
     if no:
         out.append("  not detectable: " + "; ".join(
@@ -507,38 +510,35 @@ def summarize(rows: list[dict]) -> str:
         cnt = [sum(1 for r in rows if r["effect"] == t and r["first"] == p) for p in preds]
         lines.append(t.ljust(w + 1) + " ".join(str(c).rjust(w) for c in cnt))
 
-    def frac(xs):
-        xs = [bool(x) for x in xs]
-        return f"{np.mean(xs):.0%} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 trials)"
     red = [r["held_out_reduction"] for r in lib if r.get("held_out_reduction") is not None]
     rex = [r["held_out_excess_reduction"] for r in lib if r.get("held_out_excess_reduction") is not None]
-    lines.append(f"right physics named first: {frac([r['right_first'] for r in lib])}   target >= 90%")
-    lines.append(f"parameter within 10% (timing 1 deg): {frac([r['param_ok'] for r in lib])}   target (of library trials)")
-    lines.append(f"held-out residual down >= 50%: {frac([x >= 0.5 for x in red])}; median reduction "
+    lines.append(f"right physics named first: {_frac([r['right_first'] for r in lib])}   target >= 90%")
+    lines.append(f"parameter within 10% (timing 1 deg): {_frac([r['param_ok'] for r in lib])}   target (of library trials)")
+    lines.append(f"held-out residual down >= 50%: {_frac([x >= 0.5 for x in red])}; median reduction "
                  f"{np.median(red) if red else float('nan'):.0%} (of mean z^2), "
                  f"{np.median(rex) if rex else float('nan'):.0%} (of the excess over 1)   target >= 50%")
     tru = [r for r in lib if r.get("held_out_truth") is not None]
     if tru:
         lines.append("  the truth model's own held-out residual (the best any answer can do): median "
                      f"{np.median([r['held_out_truth'] for r in tru]):.2f}; it is down >= 50% in "
-                     f"{frac([r['truth_reduction'] >= 0.5 for r in tru])}")
+                     f"{_frac([r['truth_reduction'] >= 0.5 for r in tru])}")
         lines.append("  held-out residual down >= 50% or no more than 10% above the truth model's: "
-                     f"{frac([r['held_out_reduction'] >= 0.5 or r['held_out_after'] <= 1.1 * r['held_out_truth'] for r in tru])}")
-    lines += _detectable_lines(lib, frac, "the truth passes explain's own test at the fit points",
+                     f"{_frac([r['held_out_reduction'] >= 0.5 or r['held_out_after'] <= 1.1 * r['held_out_truth'] for r in tru])}")
+    lines += _detectable_lines(lib, "the truth passes explain's own test at the fit points",
                                (("right physics first", "right_first"), ("parameter within 10%", "param_ok")))
-    lines.append(f"null trials with something found: {frac([r['false_positive'] for r in nul])}   target <= 5%")
-    lines.append(f"null trials saying exactly 'nothing missing': {frac([r['verdict'] == 'nothing missing' for r in nul])}")
-    lines.append(f"out-of-library unexplained with IoU >= 0.5: {frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
-    lines += _detectable_lines(oot, frac, "a perfect model's comparison locates the ring (IoU >= 0.5)",
+    lines.append(f"null trials with something found: {_frac([r['false_positive'] for r in nul])}   target <= 5%")
+    lines.append(f"null trials saying exactly 'nothing missing': {_frac([r['verdict'] == 'nothing missing' for r in nul])}")
+    lines.append(f"out-of-library unexplained with IoU >= 0.5: {_frac([r['unexplained_ok'] for r in oot])}   target >= 90%")
+    lines += _detectable_lines(oot, "a perfect model's comparison locates the ring (IoU >= 0.5)",
                                (("unexplained with IoU >= 0.5", "unexplained_ok"),))
     # the IoU score does not see a library name given beside the unexplained ring
     forced = [r for r in oot if r.get("found")]
     lines.append(f"out-of-library trials that also named library physics (a forced name): "
-                 f"{frac([bool(r.get('found')) for r in oot])}   target none"
+                 f"{_frac([bool(r.get('found')) for r in oot])}   target none"
                  + (" - " + "; ".join(f"trial {r.get('trial', '?')} {', '.join(r['found'])}" for r in forced)
                     if forced else ""))
     cov = [r["ci_covers"] for r in lib if "ci_covers" in r]
-    lines.append(f"CI95 covers the true value (right-first trials): {frac(cov)}")
+    lines.append(f"CI95 covers the true value (right-first trials): {_frac(cov)}")
     te = [r["seconds_explain"] for r in rows]
     lines.append(f"explain time per trial: median {np.median(te):.0f} s, max {np.max(te):.0f} s "
                  f"(machine shared, loaded; simulation cache shared between trials)")
@@ -561,19 +561,16 @@ def summarize(rows: list[dict]) -> str:
 
 def summarize_mixed(rows: list[dict]) -> str:
     """Figures of ``--mixed`` trials (a model effect plus a tacho edge off TDC)."""
-    def frac(xs):
-        xs = [bool(x) for x in xs]
-        return f"{np.mean(xs):.0%} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 trials)"
     lines = [f"mixed trials: {len(rows)} (a piston/film effect and a tacho edge off TDC in each)",
-             f"model effect named first: {frac([r['right_first'] for r in rows])}",
-             f"model effect named: {frac([r['effect_named'] for r in rows])}; its parameter within "
-             f"10%: {frac([r['param_ok'] for r in rows])}",
-             f"tacho offset named: {frac([r['tacho_named'] for r in rows])}; within 1 deg: "
-             f"{frac([r['tacho_ok'] for r in rows])}",
-             f"both named (tacho within 1 deg): {frac([r['both_ok'] for r in rows])}"]
+             f"model effect named first: {_frac([r['right_first'] for r in rows])}",
+             f"model effect named: {_frac([r['effect_named'] for r in rows])}; its parameter within "
+             f"10%: {_frac([r['param_ok'] for r in rows])}",
+             f"tacho offset named: {_frac([r['tacho_named'] for r in rows])}; within 1 deg: "
+             f"{_frac([r['tacho_ok'] for r in rows])}",
+             f"both named (tacho within 1 deg): {_frac([r['both_ok'] for r in rows])}"]
     red = [r["held_out_reduction"] for r in rows if r.get("held_out_reduction") is not None]
     if red:
-        lines.append(f"held-out residual down >= 50%: {frac([x >= 0.5 for x in red])}; median "
+        lines.append(f"held-out residual down >= 50%: {_frac([x >= 0.5 for x in red])}; median "
                      f"reduction {np.median(red):.0%}")
     for r in rows:
         lines.append(f"  trial {r.get('trial', '?')}: {r['effect']} + tacho "
