@@ -601,7 +601,7 @@ def main(argv=None):
     ap.add_argument("--mixed", action="store_true",
                     help="two effects per trial: a piston/film effect and a tacho edge off TDC")
     ap.add_argument("--no-pressure-share", action="store_true",
-                    help="judge later terms on the located excess only (SelectorSettings.pressure_share)")
+                    help="judge every term on the located excess only (SelectorSettings.pressure_share)")
     ap.add_argument("--cache", default=None, help="simulation cache folder (default OUT/sim_cache)")
     ap.add_argument("--coarse-block", action="store_true",
                     help="use a coarse block (first-order mesh, 6 kHz reduction) written to OUT")

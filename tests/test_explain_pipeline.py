@@ -218,6 +218,7 @@ def test_sensor_resonance_is_found_and_fitted(env):
     t = refs["truth"]["test"]
     assert t["candidate"] == "sensor_resonance" and t["passes"]
     assert t["lr_drop"] > t["lr_threshold"] > 0 and t["explained"] > 0.6
+    assert "explained_pressure" in t
     assert "test" not in refs["as given"]
     # one fit point: the term held on the next simulated cycles too, and the page says so
     ev = rep["found"][0]["evidence"]

@@ -637,16 +637,33 @@ def test_a_later_term_may_be_judged_on_the_pressure_mismatch_it_explains():
     assert rej and rej[0]["explained"] < 0.1
 
 
-def test_the_first_term_is_judged_on_the_whole_located_excess():
-    # no knob effect: the tick is the only candidate that helps, but as a first term it
-    # explains ~8 % of the located excess and is not named, pressure or not
+def test_a_first_term_may_be_judged_on_the_pressure_mismatch_it_explains():
+    # no knob effect: the tick is the only candidate that helps; it explains ~8 % of the
+    # located excess (vibration no candidate models) but all of the significant pressure-angle
+    # mismatch, so it is named first, and with the rule off it is not
     prob = _PressureProblem(knob_true=0.0)
-    sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.6, refine_1d=4,
-                                               fit_score_ratio=0.0))
+    st = dict(max_terms=2, min_explained=0.6, refine_1d=4, fit_score_ratio=0.0)
+    sel = Selector(prob, [0], SelectorSettings(**st))
     res = sel.select()
-    assert res.model == {}
-    rej = [h for h in sel.history if h["step"] == "reject" and h["candidate"] == "tick"]
+    assert list(res.model) == ["tick"]
+    add = [h for h in sel.history if h["step"] == "add"]
+    assert add[0]["explained"] < 0.1 and add[0]["explained_pressure"] > 0.9
+    off = Selector(_PressureProblem(knob_true=0.0), [0], SelectorSettings(**st, pressure_share=False))
+    assert off.select().model == {}
+    rej = [h for h in off.history if h["step"] == "reject" and h["candidate"] == "tick"]
     assert rej and rej[0]["explained_pressure"] > 0.9
+
+
+def test_a_pressure_share_does_not_excuse_a_worse_located_excess():
+    # the rule itself: the located share, or a pressure share with nothing lost on the
+    # located excess; no pressure share where the pressure mismatch was within noise
+    sel = Selector(_PressureProblem(), [0], SelectorSettings(min_explained=0.6))
+    assert sel.share_passes(-0.05, 1.0) is False
+    assert sel.share_passes(0.0, 1.0) is True
+    assert sel.share_passes(0.1, None) is False
+    assert sel.share_passes(0.7, None) is True
+    off = Selector(_PressureProblem(), [0], SelectorSettings(min_explained=0.6, pressure_share=False))
+    assert off.share_passes(0.0, 1.0) is False and off.share_passes(0.7, None) is True
 
 
 def test_a_pressure_mismatch_within_noise_does_not_count():

@@ -363,7 +363,7 @@ def _score_references(problem, refs: dict, all_ops, fit_ops, held, selector=None
     of that term at the fit points, as :meth:`.selector.Selector.select` would judge it
     (drop on the term's own features against its "absent" reference, the Bonferroni
     threshold of a first step over the whole library, and the share of the located
-    excess it explains). A reference that fails it could not be told from noise by
+    excess - or of a significant pressure mismatch - it explains). A reference that fails it could not be told from noise by
     these recordings, whatever the search found.
     """
     out = {}
@@ -388,9 +388,11 @@ def _reference_test(selector, model: dict) -> dict:
     drop = selector.lr_drop(ref, f, name)
     thr = selector.lr_threshold(cand.n_params, len(selector.p.library))
     explained = selector.explained_share(ref, f, selector.excess_on_mask(base.comparisons))
+    pressure = selector.pressure_explained(ref, f, base)
     return {"candidate": name, "lr_drop": float(drop), "lr_threshold": float(thr),
             "explained": float(explained),
-            "passes": bool(drop >= thr and selector.share_passes(explained, None, later=False))}
+            "explained_pressure": None if pressure is None else float(pressure),
+            "passes": bool(drop >= thr and selector.share_passes(explained, pressure))}
 
 
 def _fmt(x):

@@ -84,13 +84,13 @@ class SelectorSettings:
     bic_margin: float = 0.0      #: extra (effective) BIC drop needed to add a term
     #: share of the located excess chi2 still unexplained (before the step) a new term must remove
     min_explained: float = 0.6
-    #: a term after the first may instead remove that share of the *mean cylinder-pressure*
-    #: mismatch (peak, angle) at the fit points, when the model so far leaves that
-    #: significant: pressure is another sensor, so a term that accounts for it (a tacho edge
-    #: off TDC, spark timing) is evidence of its own even when vibration differences no
-    #: candidate models outweigh it; it must not make the located vibration excess worse.
-    #: The first term is always judged on the whole located excess (what the mismatch is
-    #: mainly about). False: later terms judged so too
+    #: a term may instead remove that share of the *mean cylinder-pressure* mismatch (peak,
+    #: angle) at the fit points, when the model so far leaves that significant: pressure is
+    #: another sensor, so a term that accounts for it (a tacho edge off TDC, spark timing) is
+    #: evidence of its own even when vibration differences no candidate models outweigh it;
+    #: it must not make the located excess worse. First terms too (until session 20 only
+    #: later ones: two comparable effects could then each fall short of the first term's
+    #: 60 %). False: every term judged on the located excess only
     pressure_share: bool = True
     alpha: float = 0.01          #: family-wise level of the likelihood-ratio test over candidates
     refine_1d: int = 4           #: surrogate-guided confirmations in a one-parameter fit
@@ -359,12 +359,12 @@ class Selector:
             return None
         return (e(without.comparisons) - e(with_.comparisons)) / remaining
 
-    def share_passes(self, explained: float, pressure: float | None, later: bool) -> bool:
-        """The ``min_explained`` rule: of the located excess, or - for a ``later`` term
-        (the model has one already) - of a significant pressure mismatch without losing
-        on the located excess (``pressure_share``)."""
+    def share_passes(self, explained: float, pressure: float | None) -> bool:
+        """The ``min_explained`` rule: of the located excess, or of a significant pressure
+        mismatch (``pressure``, from :meth:`pressure_explained`) without losing on the
+        located excess (``pressure_share``)."""
         m = self.st.min_explained
-        return explained >= m or (later and self.st.pressure_share and pressure is not None
+        return explained >= m or (self.st.pressure_share and pressure is not None
                                   and pressure >= m and explained >= 0.0)
 
     def excess_on_mask(self, comps) -> float:
@@ -1084,7 +1084,7 @@ class Selector:
                     excludes = self._ci_excludes_nominal(f, name)
                     explained = self.explained_share(ref, f, remaining)
                     explained_p = self.pressure_explained(ref, f, cur)
-                    verdicts = (self.share_passes(explained, explained_p, bool(cur.model))
+                    verdicts = (self.share_passes(explained, explained_p)
                                 and excludes, excludes, explained)
                 ok, excludes, explained = verdicts
                 rep = rep_thr = None
