@@ -363,8 +363,8 @@ def _score_references(problem, refs: dict, all_ops, fit_ops, held, selector=None
     of that term at the fit points, as :meth:`.selector.Selector.select` would judge it
     (drop on the term's own features against its "absent" reference, the Bonferroni
     threshold of a first step over the whole library, and the share of the located
-    excess - or of a significant pressure mismatch - it explains). A reference that fails it could not be told from noise by
-    these recordings, whatever the search found.
+    excess - or of a significant pressure mismatch - it explains). A reference that
+    fails it could not be told from noise by these recordings, whatever the search found.
     """
     out = {}
     for label, m in refs.items():
