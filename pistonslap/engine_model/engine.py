@@ -306,9 +306,7 @@ class Engine:
         alpha_l dT_l D/2 (radial); the clearance changes by their difference.
         Never below 1 um (a seized piston is out of scope).
         """
-        c = self.clearance.normal * self.clearance.factors[cylinder - 1]
-        if self.clearance.running_change:
-            c += self.clearance.running_change
+        c = self.clearance.normal * self.clearance.factors[cylinder - 1] + self.clearance.running_change
         t = self.thermal
         c += (t.alpha_liner * t.liner_temp_rise_K - t.alpha_piston * t.piston_temp_rise_K) * self.bore / 2
         return max(c, 1e-6)
