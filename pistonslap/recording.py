@@ -232,8 +232,8 @@ class Recording:
             if fmt != FORMAT:
                 raise RecordingError(f"{where}: attribute format = {fmt!r}; allowed: {FORMAT!r}")
             ver = a.get("format_version")
-            if ver is None or int(ver) != FORMAT_VERSION:
-                raise RecordingError(f"{where}: format_version = {ver!r}; allowed: {FORMAT_VERSION}")
+            if ver is None or _attr_int(ver, f"{where}: format_version") != FORMAT_VERSION:
+                raise RecordingError(f"{where}: format_version = {_scalar(ver)!r}; allowed: {FORMAT_VERSION}")
             for key in ("speed_rpm", "load_Nm", "engine", "source"):
                 if key not in a:
                     raise RecordingError(f"{where}: root attribute '{key}' is missing")
@@ -246,19 +246,10 @@ class Recording:
                 if n not in g:
                     have = ", ".join(sorted(g.keys())) or "none"
                     raise RecordingError(f"{where}: channel '{n}' is missing; channels present: {have}")
-                d = g[n]
-                for key in ("fs", "unit", "quantity"):
-                    if key not in d.attrs:
-                        raise RecordingError(f"{where}: channel '{n}' has no attribute '{key}'")
-                cyl = d.attrs.get("cylinder")
-                loc = d.attrs.get("location")
-                chans[n] = Channel(np.asarray(d[...], dtype=float), float(d.attrs["fs"]),
-                                   _attr_str(d.attrs["unit"]), _attr_str(d.attrs["quantity"]),
-                                   None if cyl is None else int(cyl),
-                                   None if loc is None else _attr_str(loc))
+                chans[n] = _read_channel(g[n], f"{where}: channel '{n}'")
             rec = cls.__new__(cls)
-            rec.speed_rpm = float(a["speed_rpm"])
-            rec.load_Nm = float(a["load_Nm"])
+            rec.speed_rpm = _attr_number(a["speed_rpm"], f"{where}: speed_rpm", "a finite number (rpm)")
+            rec.load_Nm = _attr_number(a["load_Nm"], f"{where}: load_Nm", "a finite number (N m)")
             rec.engine = _attr_str(a["engine"])
             rec.source = _attr_str(a["source"])
             rec.description = _attr_str(a.get("description", ""))
@@ -279,10 +270,65 @@ def read_truth(path: str | os.PathLike) -> dict:
         return _read_tree(f["truth"]) if "truth" in f else {}
 
 
+def _read_channel(d, where: str) -> Channel:
+    """One ``/channels/<name>`` dataset as a :class:`Channel`; ``where`` names it in errors."""
+    import h5py
+    if not isinstance(d, h5py.Dataset):
+        raise RecordingError(f"{where} is an HDF5 group; allowed: a 1-D numeric dataset")
+    for key in ("fs", "unit", "quantity"):
+        if key not in d.attrs:
+            raise RecordingError(f"{where} has no attribute '{key}'")
+    if d.dtype.kind not in "iuf":
+        raise RecordingError(f"{where} has dtype {d.dtype}; allowed: real integer or float samples")
+    data = np.asarray(d[...], dtype=float)
+    # MATLAB and other column-major writers store a vector as (n, 1) or (1, n)
+    if data.ndim == 2 and 1 in data.shape:
+        data = data.reshape(-1)
+    cyl = d.attrs.get("cylinder")
+    loc = d.attrs.get("location")
+    return Channel(data, _attr_number(d.attrs["fs"], f"{where} fs", "a finite number > 0 (Hz)"),
+                   _attr_str(d.attrs["unit"]), _attr_str(d.attrs["quantity"]),
+                   None if cyl is None else _attr_int(cyl, f"{where} cylinder", "an integer >= 1"),
+                   None if loc is None else _attr_str(loc))
+
+
+def _scalar(v):
+    """An attribute's value with one-element arrays unwrapped (how some writers store scalars)."""
+    if isinstance(v, np.ndarray) and v.size == 1:
+        v = v.reshape(-1)[0]
+    if isinstance(v, np.generic):
+        v = v.item()
+    return v
+
+
 def _attr_str(v) -> str:
+    v = _scalar(v)
     if isinstance(v, bytes):
-        return v.decode()
+        return v.decode(errors="replace")
     return str(v) if v is not None else ""
+
+
+def _attr_number(v, what: str, allowed: str = "a finite number") -> float:
+    """A numeric attribute (a number, a numeric string or a one-element array) as float."""
+    v = _scalar(v)
+    if isinstance(v, bytes):
+        v = v.decode(errors="replace")
+    try:
+        if isinstance(v, bool):
+            raise TypeError
+        x = float(v.strip() if isinstance(v, str) else v)
+    except (TypeError, ValueError):
+        raise RecordingError(f"{what} = {v!r}; allowed: {allowed}") from None
+    if not math.isfinite(x):
+        raise RecordingError(f"{what} = {v!r}; allowed: {allowed}")
+    return x
+
+
+def _attr_int(v, what: str, allowed: str = "an integer") -> int:
+    x = _attr_number(v, what, allowed)
+    if x != int(x):
+        raise RecordingError(f"{what} = {_scalar(v)!r}; allowed: {allowed}")
+    return int(x)
 
 
 def _write_tree(g, tree: Mapping[str, Any]) -> None:

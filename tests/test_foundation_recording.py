@@ -86,6 +86,63 @@ def test_bad_files_are_refused(tmp_path):
         Recording.read(good)
 
 
+
+def _rewrite(path, fn):
+    with h5py.File(path, "a") as f:
+        fn(f)
+    return path
+
+
+def _set_attr(obj, key, value):
+    del obj.attrs[key]
+    obj.attrs[key] = value
+
+
+@pytest.mark.parametrize("edit", [
+    # how other writers store the same things: one-element arrays, numeric strings, 2-D vectors
+    lambda f: _set_attr(f["channels/accel"], "fs", np.array([25600.0])),
+    lambda f: _set_attr(f["channels/accel"], "fs", "25600"),
+    lambda f: _set_attr(f, "speed_rpm", np.array([2000.0])),
+    lambda f: _set_attr(f, "format_version", "1.0"),
+    lambda f: _set_attr(f, "format", np.array([b"pistonslap.recording"])),
+    lambda f: _set_attr(f["channels/pressure_1"], "cylinder", np.array([1], dtype=np.int32)),
+])
+def test_other_writers_scalar_forms_are_read(tmp_path, edit):
+    q = Recording.read(_rewrite(_rec().write(tmp_path / "a.h5"), edit))
+    assert q["accel"].fs == 25600.0 and q.speed_rpm == 2000.0 and q["pressure_1"].cylinder == 1
+
+
+def test_column_vector_channel_is_read_as_1d(tmp_path):
+    r = _rec()
+
+    def to_column(f):
+        x = f["channels/accel"]
+        attrs = dict(x.attrs)
+        del f["channels/accel"]
+        d = f["channels"].create_dataset("accel", data=r["accel"].data[:, None].astype(np.float32))
+        d.attrs.update(attrs)
+    q = Recording.read(_rewrite(r.write(tmp_path / "a.h5"), to_column))
+    assert q["accel"].data.shape == (2560,)
+    np.testing.assert_allclose(q["accel"].data, r["accel"].data, rtol=1e-6)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda f: _set_attr(f["channels/accel"], "fs", "25.6 kHz"), r"'accel' fs = '25.6 kHz'; allowed: a finite"),
+    (lambda f: _set_attr(f["channels/accel"], "fs", True), r"'accel' fs = True"),
+    (lambda f: _set_attr(f, "speed_rpm", "2000 rpm"), r"speed_rpm = '2000 rpm'; allowed: a finite number \(rpm\)"),
+    (lambda f: _set_attr(f, "format_version", "one"), r"format_version = 'one'"),
+    (lambda f: _set_attr(f, "format_version", 2), r"format_version = 2; allowed: 1"),
+    (lambda f: _set_attr(f["channels/pressure_1"], "cylinder", "cyl1"), r"'pressure_1' cylinder = 'cyl1'"),
+    (lambda f: f["channels"].create_group("extra"), r"'extra' is an HDF5 group"),
+    (lambda f: f["channels"].create_dataset("note", data=np.array([b"abc", b"de"])).attrs.update(
+        {"fs": 1.0, "unit": "-", "quantity": "other"}), r"'note' has dtype"),
+])
+def test_malformed_attributes_name_the_field(tmp_path, edit, match):
+    p = _rewrite(_rec().write(tmp_path / "a.h5"), edit)
+    with pytest.raises(RecordingError, match=match):
+        Recording.read(p)
+
+
 def test_require_and_duration():
     r = _rec()
     r.require("accel", "pressure_1", min_duration_s=0.05, same_fs=True)
