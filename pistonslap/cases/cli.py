@@ -1,4 +1,4 @@
-"""Commands: ``sweep``, ``cases expand|list|show``, ``import csv|wav``, ``rig``."""
+"""Commands: ``sweep``, ``cases expand|list|show``, ``import csv|wav|mat``, ``rig``."""
 from __future__ import annotations
 
 import json
@@ -40,11 +40,11 @@ def register(subparsers) -> None:
     sh.add_argument("--store", required=True)
     sh.set_defaults(func=_show)
 
-    im = subparsers.add_parser("import", help="import a CSV or WAV file into a recording (HDF5)",
+    im = subparsers.add_parser("import", help="import a CSV, WAV or MATLAB .mat file into a recording (HDF5)",
                                description="Channel mapping, units and fs from a YAML sidecar "
                                "(<data>.yaml beside the file, or --sidecar) and/or options. "
                                "Nothing is written unless the whole file is valid.")
-    im.add_argument("format", choices=("csv", "wav"))
+    im.add_argument("format", choices=("csv", "wav", "mat"))
     im.add_argument("file")
     im.add_argument("--out", required=True, help="output recording (.h5)")
     im.add_argument("--sidecar", help="YAML with speed_rpm, load_Nm, fs, channels, ...")
@@ -55,7 +55,8 @@ def register(subparsers) -> None:
     im.add_argument("--time-column", dest="time_column")
     im.add_argument("--description")
     im.add_argument("--channel", action="append", default=[], metavar="NAME=COLUMN[,unit=U,...]",
-                    help="e.g. accel=ch0,scale=9.80665  tacho=ch1  pressure_1=p1,scale=1e5")
+                    help="e.g. accel=ch0,scale=9.80665  tacho=ch1  pressure_1=p1,scale=1e5 "
+                    "(.mat: the variable, struct.field, or NAME:K for column K of a matrix)")
     im.set_defaults(func=_import)
 
     r = subparsers.add_parser("rig", help="generate the virtual test rig's recordings (synthetic stand-ins "

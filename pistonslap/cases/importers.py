@@ -1,4 +1,4 @@
-"""Importers: measured data (CSV, WAV) into the pistonslap recording format.
+"""Importers: measured data (CSV, WAV, MATLAB) into the pistonslap recording format.
 
 What a file's columns mean comes from an :class:`ImportSpec`, given as a
 small YAML sidecar (``data.csv`` -> ``data.yaml`` beside it, or any path)
@@ -14,7 +14,9 @@ and/or on the command line (which wins). Example sidecar::
       tacho:  {column: ch1, unit: V, quantity: tacho}
       pressure_1: {column: p1, unit: Pa, quantity: pressure, scale: 1.0e5, cylinder: 1}
 
-``column`` is a header name or a 0-based index (WAV: the channel index).
+``column`` is a header name or a 0-based index (WAV: the channel index;
+MATLAB: a variable name, ``struct.field`` inside a struct, and ``NAME:K``
+for column K, 0-based, of a matrix with one channel per column or row).
 ``scale`` multiplies the raw values into ``unit`` (SI); for integer WAV
 data the raw value is first normalised to [-1, 1). Every importer checks
 what it reads (NaN/Inf, missing columns, too few samples, unequal sample
@@ -325,7 +327,116 @@ def write_wav(path: str | Path, rec: Recording, names: list[str], full_scale: di
     return path
 
 
-IMPORTERS = {"csv": import_csv, "wav": import_wav}
+# ----------------------------------------------------------------- MATLAB ---
+
+def _mat_path(column) -> tuple[str, int | None]:
+    """``"data.accel:2"`` -> (``"data.accel"``, 2); ``"X105_DE_time"`` -> (name, None)."""
+    text = str(column)
+    name, sep, k = text.rpartition(":")
+    if sep and k.strip().isdigit() and name:
+        return name.strip(), int(k)
+    return text.strip(), None
+
+
+def _mat_v5_variables(path: Path) -> dict:
+    from scipy.io import loadmat
+    return loadmat(path, squeeze_me=True, struct_as_record=False)
+
+
+def _mat_v5_get(tree: dict, name: str, path, what: str):
+    obj: Any = tree
+    for i, part in enumerate(name.split(".")):
+        if isinstance(obj, dict):
+            ok = part in obj and not part.startswith("__")
+            val = obj.get(part)
+            have = [k for k in obj if not k.startswith("__")]
+        else:                                   # a MATLAB struct (scipy mat_struct)
+            have = list(getattr(obj, "_fieldnames", []) or [])
+            ok = part in have
+            val = getattr(obj, part, None)
+        if not ok:
+            where = ".".join(name.split(".")[:i]) or "the file"
+            raise ImportError_(f"{path}: {what} variable {name!r} is missing ({part!r} not in {where}); "
+                               "present: " + (", ".join(sorted(have)) or "none"))
+        obj = val
+    return obj
+
+
+def _mat_v73_get(f, name: str, path, what: str):
+    import h5py
+    key = "/".join(name.split("."))
+    if key not in f or not isinstance(f[key], h5py.Dataset):
+        have = sorted(k for k in f.keys() if not k.startswith("#"))
+        raise ImportError_(f"{path}: {what} variable {name!r} is missing; present: "
+                           + (", ".join(have) or "none"))
+    # HDF5 holds MATLAB's column-major arrays transposed: (n, k) in MATLAB reads (k, n)
+    return np.asarray(f[key][...]).T
+
+
+def _mat_column(arr, name: str, k: int | None, path, what: str) -> np.ndarray:
+    a = np.asarray(arr)
+    if a.dtype.kind not in "iufb":
+        raise ImportError_(f"{path}: {what} variable {name!r} holds {a.dtype} data; allowed: a numeric "
+                           "vector or matrix")
+    a = np.squeeze(a)
+    if a.ndim == 1:
+        if k not in (None, 0):
+            raise ImportError_(f"{path}: {what} {name}:{k}: {name!r} is a vector; allowed: {name} or {name}:0")
+        return a.astype(float)
+    if a.ndim != 2:
+        raise ImportError_(f"{path}: {what} variable {name!r} has shape {a.shape}; allowed: a vector or a "
+                           "matrix with one channel per column")
+    if a.shape[0] < a.shape[1]:                 # the samples run along the longer axis
+        a = a.T
+    if k is None or k >= a.shape[1]:
+        raise ImportError_(f"{path}: {what} variable {name!r} is a {a.shape[0]} x {a.shape[1]} matrix; "
+                           f"allowed: {name}:K with K in 0..{a.shape[1] - 1} (the channel's column)")
+    return a[:, k].astype(float)
+
+
+def import_mat(path: str | Path, spec: ImportSpec) -> Recording:
+    """Read a MATLAB .mat file (v4-v7 through scipy, v7.3 through h5py) into a Recording.
+
+    ``column`` names the variable (see the module docstring); ``fs`` must be given, as
+    .mat files hold no standard sample-rate field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ImportError_(f"{path}: no such file")
+    if spec.fs is None:
+        raise ConfigError("fs", None, "a sample rate in Hz (--fs or fs: in the sidecar); .mat files "
+                          "carry none")
+    import h5py
+    get = None
+    if not h5py.is_hdf5(path):                  # v4-v7; v7.3 is HDF5 behind a 512-byte header
+        try:
+            tree = _mat_v5_variables(path)
+        except (ValueError, TypeError, OSError, NotImplementedError) as e:
+            raise ImportError_(f"{path}: not a readable MATLAB file ({e})") from None
+        get = lambda name, what: _mat_v5_get(tree, name, path, what)   # noqa: E731
+    chans = {}
+    h5 = None
+    try:
+        if get is None:
+            try:
+                h5 = h5py.File(path, "r")
+            except OSError as e:
+                raise ImportError_(f"{path}: not a readable MATLAB v7.3 file ({e})") from None
+            get = lambda name, what: _mat_v73_get(h5, name, path, what)   # noqa: E731
+        for name, cs in spec.channels.items():
+            var, k = _mat_path(cs.column)
+            what = f"channel '{name}'"
+            y = _mat_column(get(var, what), var, k, path, what)
+            _check_finite(y, path, name)
+            chans[name] = Channel(y * cs.scale + cs.offset, float(spec.fs), cs.unit, cs.quantity,
+                                  cs.cylinder, cs.location)
+    finally:
+        if h5 is not None:
+            h5.close()
+    return _recording(path, spec, chans)
+
+
+IMPORTERS = {"csv": import_csv, "wav": import_wav, "mat": import_mat}
 
 
 def import_file(kind: str, path: str | Path, spec: ImportSpec, out: str | Path) -> Path:
