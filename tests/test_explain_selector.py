@@ -675,3 +675,49 @@ def test_a_pressure_mismatch_within_noise_does_not_count():
     knob = sel.fit(["knob"], [{"knob": {"k": v}} for v in (2.0, 5.0, 8.0)])
     f = sel.fit(["knob", "tick"], [{**knob.model, "tick": {"t": 1.0}}])
     assert sel.pressure_explained(sel.absent(knob, "tick"), f, knob) is None
+
+
+class _ConfoundedProblem(_AnalyticProblem):
+    """A model term (knob) and a filter (tone) whose signatures overlap: z = a (k - k*) s_k
+    + b (t - t*) s_t with s_t = 0.8 s_k + 0.6 c (as a tacho edge and a piston effect move
+    the same crank-angle cells)."""
+
+    def __init__(self, k_true=4.0, t_true=6.0, a=0.3, b=0.5, n=200, noise=0.01, seed=0):
+        super().__init__(k_true, a, n=n, noise=noise, seed=seed)
+        self.library = {"knob": _Knob(), "tone": _Tone()}
+        x = np.linspace(0, 3 * np.pi, n)
+        self.s_k, self.s_t = np.sin(x), 0.8 * np.sin(x) + 0.6 * np.cos(2 * x)
+        self.k_true, self.t_true, self.a, self.b = k_true, t_true, a, b
+
+    def _comp(self, model):
+        c = super()._comp({})
+        k = model.get("knob", {}).get("k", 0.0)
+        t = model.get("tone", {}).get("t", 0.0)
+        c.z = (self.a * (k - self.k_true) * self.s_k + self.b * (t - self.t_true) * self.s_t
+               + self.noise)[None, :]
+        return c
+
+
+def test_a_filter_named_first_is_refitted_under_the_model_term_after_it():
+    # the tone explains more and is named first, taking the knob's share of the cells
+    # (fitted alone it reads ~8); the knob after it is screened and fitted with the tone
+    # refitted at every point (no simulation): both end at their truth. Held at its first
+    # value (profile_filters off), the tone keeps the knob from its own value.
+    def run(profile):
+        prob = _ConfoundedProblem()
+        sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4,
+                                                   fit_score_ratio=0.0, profile_filters=profile))
+        return sel, sel.select()
+    sel, res = run(True)
+    tries = [h for h in sel.history if h["step"] == "try"]
+    assert tries[1]["values"] == {"tone": pytest.approx({"t": 7.98}, abs=0.05)}   # alone: biased
+    assert [h["candidate"] for h in sel.history if h["step"] == "add"] == ["tone", "knob"]
+    assert res.model["knob"]["k"] == pytest.approx(4.0, abs=0.15)
+    assert res.model["tone"]["t"] == pytest.approx(6.0, abs=0.15)
+    lo, hi = res.ci95["tone"]["t"]
+    assert lo < 6.0 < hi and hi < 7.5                # the refit's interval, not the first one's
+    held, res_h = run(False)
+    assert [h["candidate"] for h in held.history if h["step"] == "add"][0] == "tone"
+    assert res_h.model["tone"]["t"] == pytest.approx(7.98, abs=0.05)
+    assert abs(res_h.model["knob"]["k"] - 4.0) > 1.0
+    assert res_h.chi2 > 100 * res.chi2

@@ -145,6 +145,14 @@ class SelectorSettings:
     #: held-out point got worse, 0.64 -> 0.99), so "one_fit_point" (default) replicates
     #: there only, at one simulation per added term; "always"; "never"
     replicate: str = "one_fit_point"
+    #: one-parameter post-simulation filters already in the model (``tacho_offset``) are
+    #: refitted, warm and without simulating, at every point where a model candidate after
+    #: them is screened and fitted: both sides of that term's likelihood-ratio test are then
+    #: at their optimum. Held at the value fitted without the new term, a tacho edge named
+    #: first keeps the share of the cells it took from the term (mixed benchmark seed 37
+    #: trial 1: contact stiffness's screen score after the edge -3.7, never fitted).
+    #: Resonance filters (two or three parameters) are held, as before.
+    profile_filters: bool = True
 
     def __post_init__(self):
         from ..config import ConfigError
@@ -174,6 +182,8 @@ class FitResult:
     profile: dict | None = None
     #: what :meth:`Selector.widen_ci` needs to extend a one-parameter fit's profile
     profile_state: "_ProfileState | None" = field(default=None, repr=False, compare=False)
+    #: filters of the model refitted on top of the fitted term (``profile_filters``)
+    refitted_filters: list = field(default_factory=list)
 
     @property
     def bic(self) -> float:
@@ -190,6 +200,8 @@ class _ProfileState:
     run: Callable                #: run(list of unit coordinates, tag): evaluates into ``pts``
     ub: float                    #: the best unit coordinate
     masked: FitResult            #: the fit on the candidate's own significance mask
+    #: {unit coordinate: (model, filter fit)} where ``profile_filters`` refitted filters
+    refitted: dict = field(default_factory=dict)
 
 
 def _distinct_best(grid: list, chis, n: int) -> list:
@@ -334,6 +346,30 @@ class Selector:
     def evaluate(self, model: dict, label="") -> FitResult:
         comps = self.p.compare([model], self.ops, label)[0]
         return self._result(model, comps)
+
+    def profiled(self, model: dict) -> list[str]:
+        """The filters of ``model`` refitted at each point a model candidate is screened or
+        fitted at (``SelectorSettings.profile_filters``): one-parameter ones, when the model
+        also holds a model term (else there is nothing to refit them against)."""
+        if not self.st.profile_filters or not any(self.p.library[n].kind == "model" for n in model):
+            return []
+        return [n for n in model if self.p.library[n].kind == "filter" and self.p.library[n].n_params == 1]
+
+    def compare_profiled(self, models: list[dict], label: str = "") -> list[tuple[dict, list, FitResult | None]]:
+        """``(model, comparisons, filter fit)`` of each of ``models`` at the fit points, with the
+        :meth:`profiled` filters refitted warm on top of the model terms (no simulation beyond
+        the models' own); the filter fit is None where nothing was refitted."""
+        comps = self.p.compare(models, self.ops, label)
+        out = []
+        for m, c in zip(models, comps):
+            names = self.profiled(m)
+            if not names:
+                out.append((m, c, None))
+                continue
+            r = self.p.residual(c)
+            f = self._fit_ls(names, self._u_from_model(names, m), m, False, f"{label} (filters refitted)")
+            out.append((f.model, f.comparisons, f) if f.chi2 < float(r @ r) else (m, c, None))
+        return out
 
     def explained_share(self, without: FitResult, with_: FitResult, remaining: float) -> float:
         """Share of ``remaining`` (located excess chi2) that adding a term removes, from its
@@ -497,7 +533,11 @@ class Selector:
         # being chaotic, another answer) where the screen has already run the exact one
         exact: dict = {}
 
-        def model_at(u):
+        refitted: dict = {}      # u -> (the model with its profiled filters refitted, their fit)
+
+        def model_at(u, raw=False):
+            if not raw and u in refitted:
+                return {n: dict(v) for n, v in refitted[u][0].items()}
             m = {n: dict(v) for n, v in template.items()}
             m.setdefault(name, {})[par.name] = exact.get(u, par.from_unit(u))
             return m
@@ -506,8 +546,10 @@ class Selector:
             us = [round(float(min(max(u, 0.0), 1.0)), 6) for u in us]
             todo = sorted({u for u in us if u not in pts})
             if todo:
-                comps = self.p.compare([model_at(u) for u in todo], self.ops, f"{label} {tag}")
-                for u, c in zip(todo, comps):
+                got = self.compare_profiled([model_at(u, raw=True) for u in todo], f"{label} {tag}")
+                for u, (m, c, ff) in zip(todo, got):
+                    if ff is not None:
+                        refitted[u] = (m, ff)
                     r = self.res(c, name)
                     pts[u] = (r, float(r @ r), c)
 
@@ -545,11 +587,14 @@ class Selector:
             for p_ in self.p.library[n].parameters:
                 ci[n][p_.name] = [vals[p_.name], vals[p_.name]]
         ci[name][par.name] = [par.from_unit(lo), par.from_unit(hi)]
+        if ub in refitted:       # the refitted filters' own intervals (the new term held)
+            ci.update({n: v for n, v in refitted[ub][1].ci95.items() if n != name})
+            out.refitted_filters = [n for n in self.profiled(model)]
         out.ci95 = ci
         out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
                        "roughness_chi2": 0.0,
                        "values": [par.from_unit(u) for u in us]}
-        out.profile_state = _ProfileState(name, par, pts, run, ub, masked)
+        out.profile_state = _ProfileState(name, par, pts, run, ub, masked, refitted)
         return out
 
     def widen_ci(self, f: FitResult, name: str) -> float:
@@ -605,6 +650,10 @@ class Selector:
         comps = state.pts[u_s][2]
         f.model = {n: dict(v) for n, v in f.model.items()}
         f.model[state.name][state.par.name] = state.par.from_unit(u_s)
+        if u_s in state.refitted:          # the filters as refitted there, with their intervals
+            model, ff = state.refitted[u_s]
+            f.model = {n: dict(v) for n, v in model.items()}
+            f.ci95.update({n: v for n, v in ff.ci95.items() if n != state.name})
         new = self._result(f.model, comps, jac=f.jac, nfev=f.nfev + 1)
         f.chi2, f.n, f.comparisons, f.nfev = new.chi2, new.n, new.comparisons, new.nfev
         return u_s
@@ -791,11 +840,12 @@ class Selector:
                     meta.append((r, float(u)))
         if not models:
             return rows
-        comps = self.p.compare(models, self.ops, "sensitivities (refined grid)")
+        got = self.compare_profiled(models, "sensitivities (refined grid)")
         extra: dict = {}
-        for (r, u), c in zip(meta, comps):
+        for (r, u), (_, c, _) in zip(meta, got):
             extra.setdefault(r["candidate"], []).append((u, self.res(c, r["candidate"])))
-        out = [self._grid_row(current, r["candidate"], r["grid"] + extra[r["candidate"]])
+        out = [self._grid_row(current, r["candidate"], r["grid"] + extra[r["candidate"]],
+                              store=not self.profiled({**current.model, r["candidate"]: {}}))
                if r["candidate"] in extra else r for r in rows]
         out.sort(key=lambda r: -r["score"])
         return out
@@ -853,8 +903,12 @@ class Selector:
                              "starts": [g for _, g in sorted(starts, key=lambda t: t[0])],
                              "method": "grid"})
             elif cand.n_params == 1 and self.st.screen_grid > 0:
+                # a model of filters only gives the first screen's simulations exactly, so the
+                # grid is run again (no simulation) where those filters are refitted at it
+                exact = cand.kind == "model" and self.profiled({**current.model, name: {}}) and all(
+                    self.p.library[n].kind == "filter" for n in current.model)
                 if current.model and self.st.rescreen == "superpose" and name in self._signatures \
-                        and cand.kind == "model":     # a filter's grid simulates nothing
+                        and cand.kind == "model" and not exact:   # a filter's grid simulates nothing
                     rows.append(self._superposed_row(current, name))
                 else:
                     grid_models.append((name, cand))
@@ -887,12 +941,15 @@ class Selector:
                 for u in (np.arange(n) + 0.5) / n:
                     models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
                     meta.append((name, par, float(u)))
-            comps = self.p.compare(models, self.ops, "sensitivities")
+            got = self.compare_profiled(models, "sensitivities")
             by: dict = {}
-            for (name, par, u), c in zip(meta, comps):
+            for (name, par, u), (_, c, _) in zip(meta, got):
                 by.setdefault(name, []).append((u, self.res(c, name)))
             for name, cand in grid_models:
-                rows.append(self._grid_row(current, name, by[name]))
+                # a grid with refitted filters is not the candidate's own signature (kept
+                # for the superposed screens of later steps)
+                rows.append(self._grid_row(current, name, by[name],
+                                           store=not self.profiled({**current.model, name: {}})))
         if probes_models:
             comps = self.p.compare(probes_models, self.ops, "sensitivities")
             best: dict = {}
@@ -1126,7 +1183,10 @@ class Selector:
                                "tests": n_tests, "chi2_inflation_phi": self.phi,
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
             # a one-parameter refit holds the earlier terms fixed: keep their intervals
-            f.ci95 = {**{n: v for n, v in cur.ci95.items() if n in f.model}, name: f.ci95.get(name, {})}
+            # (filters refitted on top of it keep the intervals of that refit)
+            f.ci95 = {**{n: v for n, v in cur.ci95.items() if n in f.model},
+                      **{n: f.ci95[n] for n in f.refitted_filters if f.ci95.get(n)},
+                      name: f.ci95.get(name, {})}
             cur = f
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
