@@ -25,7 +25,12 @@ The loop (after the toy checks in the project notes):
    best of them, the surrogate's minimum is confirmed with one real
    simulation, a few times (:meth:`Selector._fit_1d`). Post-simulation
    filters (cheap) get bounded least squares (``trf``) in unit coordinates
-   from the best of several starts.
+   from the best of several starts. One-parameter filters already in the model
+   (a tacho edge) are refitted, warm, at every point a later model candidate
+   is screened and fitted at (``profile_filters``; no simulation), so the
+   term's test compares two models each at its optimum; in a model of such
+   filters only, the later screen runs the candidate's grid again with them
+   refitted instead of superposing.
 3. **Choose**: a term is added when its chi-square drop, in effective
    units (divided by ``phi``, the variance inflation of correlated
    neighbouring cells, :meth:`Selector.set_phi`), passes the likelihood-ratio
@@ -1009,7 +1014,10 @@ class Selector:
         if any(p.nominal is None for p in cand.parameters) or \
                 self.p.cycles_for({name: cand.nominal_values()}) == self.p.cycles_for({}):
             return current
-        return self.evaluate({**current.model, name: cand.nominal_values()}, f"{name} absent")
+        # the filters refitted there too, as at the candidate's own points (same footing)
+        m, comps, _ = self.compare_profiled([{**current.model, name: cand.nominal_values()}],
+                                            f"{name} absent")[0]
+        return self._result(m, comps)
 
     def _screen_drop(self, cur: FitResult, f: FitResult, name: str) -> float:
         """Effective chi2 drop fit ``f`` (adding ``name``) reaches at the screening points,
