@@ -207,6 +207,8 @@ class _ProfileState:
     masked: FitResult            #: the fit on the candidate's own significance mask
     #: {unit coordinate: (model, filter fit)} where ``profile_filters`` refitted filters
     refitted: dict = field(default_factory=dict)
+    #: model_at(u): the model evaluated at unit coordinate ``u`` (refitted filters included)
+    model_at: Callable | None = None
 
 
 def _distinct_best(grid: list, chis, n: int) -> list:
@@ -599,7 +601,7 @@ class Selector:
         out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
                        "roughness_chi2": 0.0,
                        "values": [par.from_unit(u) for u in us]}
-        out.profile_state = _ProfileState(name, par, pts, run, ub, masked, refitted)
+        out.profile_state = _ProfileState(name, par, pts, run, ub, masked, refitted, model_at)
         return out
 
     def widen_ci(self, f: FitResult, name: str) -> float:
@@ -653,12 +655,13 @@ class Selector:
         u_s = round(float(u_s), 6)
         state.run([u_s], "smoothed minimum")
         comps = state.pts[u_s][2]
-        f.model = {n: dict(v) for n, v in f.model.items()}
-        f.model[state.name][state.par.name] = state.par.from_unit(u_s)
-        if u_s in state.refitted:          # the filters as refitted there, with their intervals
-            model, ff = state.refitted[u_s]
-            f.model = {n: dict(v) for n, v in model.items()}
-            f.ci95.update({n: v for n, v in ff.ci95.items() if n != state.name})
+        if state.refitted and state.model_at is not None:   # as evaluated there (filters refitted)
+            f.model = state.model_at(u_s)
+        else:
+            f.model = {n: dict(v) for n, v in f.model.items()}
+            f.model[state.name][state.par.name] = state.par.from_unit(u_s)
+        if u_s in state.refitted:          # the refitted filters' intervals there
+            f.ci95.update({n: v for n, v in state.refitted[u_s][1].ci95.items() if n != state.name})
         new = self._result(f.model, comps, jac=f.jac, nfev=f.nfev + 1)
         f.chi2, f.n, f.comparisons, f.nfev = new.chi2, new.n, new.comparisons, new.nfev
         return u_s
