@@ -721,3 +721,14 @@ def test_a_filter_named_first_is_refitted_under_the_model_term_after_it():
     assert res_h.model["tone"]["t"] == pytest.approx(7.98, abs=0.05)
     assert abs(res_h.model["knob"]["k"] - 4.0) > 1.0
     assert res_h.chi2 > 100 * res.chi2
+
+
+def test_only_the_model_candidates_screen_refits_the_filters_in_the_model():
+    # a filter candidate screened on a model is itself the fit (its grid points must stay
+    # where they are); a model candidate refits the model's one-parameter filters, not itself
+    sel = Selector(_ConfoundedProblem(), [0], SelectorSettings())
+    model = {"knob": {"k": 4.0}, "tone": {"t": 6.0}}
+    assert sel.profiled(model, "tone") == []
+    assert sel.profiled({"knob": {"k": 4.0}}, "tone") == []
+    assert sel.profiled(model, "knob") == ["tone"]
+    assert Selector(_ConfoundedProblem(), [0], SelectorSettings(profile_filters=False)).profiled(model, "knob") == []

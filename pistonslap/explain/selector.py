@@ -354,22 +354,25 @@ class Selector:
         comps = self.p.compare([model], self.ops, label)[0]
         return self._result(model, comps)
 
-    def profiled(self, model: dict) -> list[str]:
-        """The filters of ``model`` refitted at each point a model candidate is screened or
-        fitted at (``SelectorSettings.profile_filters``): one-parameter ones, when the model
-        also holds a model term (else there is nothing to refit them against)."""
-        if not self.st.profile_filters or not any(self.p.library[n].kind == "model" for n in model):
+    def profiled(self, model: dict, candidate: str) -> list[str]:
+        """The filters of ``model`` refitted where ``candidate`` is screened or fitted in it
+        (``SelectorSettings.profile_filters``): its one-parameter filters other than the
+        candidate, when the candidate is a model term (a filter candidate is itself the fit)."""
+        if not self.st.profile_filters or self.p.library[candidate].kind != "model":
             return []
-        return [n for n in model if self.p.library[n].kind == "filter" and self.p.library[n].n_params == 1]
+        return [n for n in model if n != candidate and self.p.library[n].kind == "filter"
+                and self.p.library[n].n_params == 1]
 
-    def compare_profiled(self, models: list[dict], label: str = "") -> list[tuple[dict, list, FitResult | None]]:
-        """``(model, comparisons, filter fit)`` of each of ``models`` at the fit points, with the
-        :meth:`profiled` filters refitted warm on top of the model terms (no simulation beyond
-        the models' own); the filter fit is None where nothing was refitted."""
+    def compare_profiled(self, models: list[dict], candidates: list[str],
+                         label: str = "") -> list[tuple[dict, list, FitResult | None]]:
+        """``(model, comparisons, filter fit)`` of each of ``models`` (``candidates[i]`` the term
+        evaluated in ``models[i]``) at the fit points, with the :meth:`profiled` filters refitted
+        warm on top of it (no simulation beyond the models' own); the filter fit is None where
+        nothing was refitted."""
         comps = self.p.compare(models, self.ops, label)
         out = []
-        for m, c in zip(models, comps):
-            names = self.profiled(m)
+        for m, cand, c in zip(models, candidates, comps):
+            names = self.profiled(m, cand)
             if not names:
                 out.append((m, c, None))
                 continue
@@ -553,7 +556,8 @@ class Selector:
             us = [round(float(min(max(u, 0.0), 1.0)), 6) for u in us]
             todo = sorted({u for u in us if u not in pts})
             if todo:
-                got = self.compare_profiled([model_at(u, raw=True) for u in todo], f"{label} {tag}")
+                got = self.compare_profiled([model_at(u, raw=True) for u in todo], [name] * len(todo),
+                                            f"{label} {tag}")
                 for u, (m, c, ff) in zip(todo, got):
                     if ff is not None:
                         refitted[u] = (m, ff)
@@ -596,7 +600,7 @@ class Selector:
         ci[name][par.name] = [par.from_unit(lo), par.from_unit(hi)]
         if ub in refitted:       # the refitted filters' own intervals (the new term held)
             ci.update({n: v for n, v in refitted[ub][1].ci95.items() if n != name})
-            out.refitted_filters = [n for n in self.profiled(model)]
+            out.refitted_filters = self.profiled(model, name)
         out.ci95 = ci
         out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
                        "roughness_chi2": 0.0,
@@ -848,12 +852,13 @@ class Selector:
                     meta.append((r, float(u)))
         if not models:
             return rows
-        got = self.compare_profiled(models, "sensitivities (refined grid)")
+        got = self.compare_profiled(models, [r["candidate"] for r, _ in meta],
+                                    "sensitivities (refined grid)")
         extra: dict = {}
         for (r, u), (_, c, _) in zip(meta, got):
             extra.setdefault(r["candidate"], []).append((u, self.res(c, r["candidate"])))
         out = [self._grid_row(current, r["candidate"], r["grid"] + extra[r["candidate"]],
-                              store=not self.profiled({**current.model, r["candidate"]: {}}))
+                              store=not self.profiled(current.model, r["candidate"]))
                if r["candidate"] in extra else r for r in rows]
         out.sort(key=lambda r: -r["score"])
         return out
@@ -913,7 +918,7 @@ class Selector:
             elif cand.n_params == 1 and self.st.screen_grid > 0:
                 # a model of filters only gives the first screen's simulations exactly, so the
                 # grid is run again (no simulation) where those filters are refitted at it
-                exact = cand.kind == "model" and self.profiled({**current.model, name: {}}) and all(
+                exact = bool(self.profiled(current.model, name)) and all(
                     self.p.library[n].kind == "filter" for n in current.model)
                 if current.model and self.st.rescreen == "superpose" and name in self._signatures \
                         and cand.kind == "model" and not exact:   # a filter's grid simulates nothing
@@ -949,7 +954,7 @@ class Selector:
                 for u in (np.arange(n) + 0.5) / n:
                     models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
                     meta.append((name, par, float(u)))
-            got = self.compare_profiled(models, "sensitivities")
+            got = self.compare_profiled(models, [m[0] for m in meta], "sensitivities")
             by: dict = {}
             for (name, par, u), (_, c, _) in zip(meta, got):
                 by.setdefault(name, []).append((u, self.res(c, name)))
@@ -957,7 +962,7 @@ class Selector:
                 # a grid with refitted filters is not the candidate's own signature (kept
                 # for the superposed screens of later steps)
                 rows.append(self._grid_row(current, name, by[name],
-                                           store=not self.profiled({**current.model, name: {}})))
+                                           store=not self.profiled(current.model, name)))
         if probes_models:
             comps = self.p.compare(probes_models, self.ops, "sensitivities")
             best: dict = {}
@@ -1018,7 +1023,7 @@ class Selector:
                 self.p.cycles_for({name: cand.nominal_values()}) == self.p.cycles_for({}):
             return current
         # the filters refitted there too, as at the candidate's own points (same footing)
-        m, comps, _ = self.compare_profiled([{**current.model, name: cand.nominal_values()}],
+        m, comps, _ = self.compare_profiled([{**current.model, name: cand.nominal_values()}], [name],
                                             f"{name} absent")[0]
         return self._result(m, comps)
 
