@@ -24,8 +24,9 @@ from pathlib import Path
 from .cases.study import content_key as _key
 
 #: bump when what explain returns for the same inputs changes (cached updates are then redone)
-UPDATE_VERSION = 7   # 5: the library gained tacho_offset; 6: clearance moves every gap alike;
-#                    7: a first term may pass on the pressure mismatch it explains
+UPDATE_VERSION = 8   # 5: the library gained tacho_offset; 6: clearance moves every gap alike;
+#                    7: a first term may pass on the pressure mismatch it explains;
+#                    8: a model term is refitted under a tacho edge added after it
 #: cycles kept per explain model run; the rest is explain's defaults
 EXPLAIN_CYCLES = 1
 EXPLAIN_MAX_TERMS = 2

@@ -732,3 +732,45 @@ def test_only_the_model_candidates_screen_refits_the_filters_in_the_model():
     assert sel.profiled({"knob": {"k": 4.0}}, "tone") == []
     assert sel.profiled(model, "knob") == ["tone"]
     assert Selector(_ConfoundedProblem(), [0], SelectorSettings(profile_filters=False)).profiled(model, "knob") == []
+
+
+def test_a_model_term_is_refitted_under_a_filter_added_after_it():
+    # the mirror case: the knob explains more and is named first, taking the tone's share
+    # (alone it reads ~6.6 for 4); the tone added on top holds it there and reads ~2.5 for 6.
+    # Refitted under the tone (the tone refitted at each of its points), both end at truth
+    def run(flag):
+        prob = _ConfoundedProblem(a=0.5, b=0.3)
+        sel = Selector(prob, [0], SelectorSettings(max_terms=2, min_explained=0.0, refine_1d=4,
+                                                   fit_score_ratio=0.0, refit_under_filters=flag))
+        return sel, sel.select()
+    sel, res = run(True)
+    assert [h["candidate"] for h in sel.history if h["step"] == "add"] == ["knob", "tone"]
+    tries = [h for h in sel.history if h["step"] == "try"]
+    assert tries[0]["values"]["knob"]["k"] == pytest.approx(6.58, abs=0.05)
+    refit = [h for h in sel.history if h["step"] == "refit-under"]
+    assert len(refit) == 1 and refit[0]["candidate"] == "knob" and refit[0]["kept"]
+    assert list(res.model) == ["knob", "tone"]                 # the order they were named in
+    assert res.model["knob"]["k"] == pytest.approx(4.0, abs=0.15)
+    assert res.model["tone"]["t"] == pytest.approx(6.0, abs=0.15)
+    lo, hi = res.ci95["knob"]["k"]
+    assert lo < 4.0 < hi and hi < 5.0                          # the refit's profile, not the first
+    moved = sel.evidence["knob"]["refitted_under"]
+    assert moved["filter"] == "tone" and moved["k_before"] == pytest.approx(6.58, abs=0.05)
+    assert moved["chi2_after"] < moved["chi2_before"]
+    held, res_h = run(False)
+    assert not [h for h in held.history if h["step"] == "refit-under"]
+    assert res_h.model["knob"]["k"] == pytest.approx(6.58, abs=0.05)
+    assert res_h.model["tone"]["t"] == pytest.approx(2.46, abs=0.1)
+    assert res_h.chi2 > 100 * res.chi2
+
+
+def test_a_model_term_is_not_refitted_under_another_model_term_or_when_it_would_not_improve():
+    sel = Selector(_ConfoundedProblem(noise=0.0), [0], SelectorSettings())
+    cur = sel.evaluate({"knob": {"k": 4.0}, "tone": {"t": 6.0}})
+    calls = sel.p.calls
+    assert sel.refit_under(cur, "knob") is cur                 # a model term added: nothing
+    assert sel.p.calls == calls
+    # at the joint optimum (the truth, no noise) already: the refit runs but is not kept
+    out = sel.refit_under(cur, "tone")
+    assert out is cur
+    assert [h["kept"] for h in sel.history if h["step"] == "refit-under"] == [False]

@@ -246,7 +246,10 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             ev = dict(getattr(selector, "evidence", {}).get(name, {}))
             ev = {k: (dict(v) if isinstance(v, dict) else float(v)) for k, v in ev.items()}
             prof = final.profile
-            if prof and name == list(model)[-1]:
+            # the profile is the last one-parameter fit's: the last term's, or a term
+            # refitted under a filter added after it (``Selector.refit_under``)
+            state = final.profile_state
+            if prof and name == (state.name if state is not None else list(model)[-1]):
                 ev["profile"] = _jsonable(prof)
             ev["kind"] = cand.kind
             ev["signature"] = cand.signature

@@ -158,6 +158,13 @@ class SelectorSettings:
     #: trial 1: contact stiffness's screen score after the edge -3.7, never fitted).
     #: Resonance filters (two or three parameters) are held, as before.
     profile_filters: bool = True
+    #: the mirror of ``profile_filters``: when a one-parameter filter (``tacho_offset``) is
+    #: added on top of one-parameter model terms, each of them is refitted (warm, from a
+    #: bracket around its value; simulations) with the filter refitted at every point, and
+    #: kept where that lowers chi2. Held at the value fitted without the filter, the model term
+    #: keeps the share of the cells it took from it (a pin offset 0.8 mm with an edge -3.75 deg
+    #: read 0.88 mm and -4.05 deg)
+    refit_under_filters: bool = True
 
     def __post_init__(self):
         from ..config import ConfigError
@@ -607,6 +614,52 @@ class Selector:
                        "values": [par.from_unit(u) for u in us]}
         out.profile_state = _ProfileState(name, par, pts, run, ub, masked, refitted, model_at)
         return out
+
+    def refit_under(self, cur: FitResult, added: str) -> FitResult:
+        """``cur`` with each of its one-parameter model terms refitted now that the
+        one-parameter filter ``added`` is in it (``SelectorSettings.refit_under_filters``).
+
+        A filter fitted on top of a model term holds that term where it was fitted without
+        the filter; where both move the same cells the term keeps the filter's share. Each
+        term is refitted as a one-parameter fit from a bracket around its value (its CI95
+        widened by the roughness, as the forward step's), the filters refitted warm at every
+        point (:meth:`profiled`), and the refit kept when its chi2 is lower. The term order
+        of the model is kept. Returns ``cur`` itself when nothing applies or improves.
+        """
+        cand = self.p.library[added]
+        if not (self.st.refit_under_filters and self.st.profile_filters
+                and cand.kind == "filter" and cand.n_params == 1):
+            return cur
+        for name in [n for n in cur.model if self.p.library[n].kind == "model"
+                     and self.p.library[n].n_params == 1]:
+            order = [n for n in cur.model if n != name] + [name]
+            model = {n: dict(cur.model[n]) for n in order}
+            self.progress(f"  refitting {name} under {added}")
+            f = self.fit(order, self.refit_starts(model), label=f"refit {name} under {added}")
+            self.widen_ci(f, name)
+            better = f.chi2 < cur.chi2 - 1e-9
+            self.history.append({"step": "refit-under", "candidate": name, "under": added,
+                                 "model": list(cur.model), "chi2": f.chi2, "bic": f.bic,
+                                 "chi2_before": cur.chi2, "kept": bool(better), "values": f.model})
+            if not better:
+                continue
+            self.progress(f"  {name} refitted under {added}: "
+                          + ", ".join(f"{n} {v:.4g}" for n, v in f.model[name].items())
+                          + f" (was {', '.join(f'{v:.4g}' for v in cur.model[name].values())}); "
+                          f"chi2 {cur.chi2:.1f} -> {f.chi2:.1f}")
+            ci = {**{n: v for n, v in cur.ci95.items() if n in cur.model},
+                  **{n: f.ci95[n] for n in f.refitted_filters if f.ci95.get(n)},
+                  name: f.ci95.get(name, {})}
+            f.model = {n: f.model[n] for n in cur.model}
+            f.ci95 = ci
+            f.evidence_step = getattr(cur, "evidence_step", None)
+            ev = getattr(self, "evidence", {}).get(name)
+            if ev is not None:        # report.json: what the refit moved, and from where
+                ev["refitted_under"] = {"filter": added, "chi2_before": float(cur.chi2),
+                                        "chi2_after": float(f.chi2),
+                                        **{f"{p}_before": float(v) for p, v in cur.model[name].items()}}
+            cur = f
+        return cur
 
     def widen_ci(self, f: FitResult, name: str) -> float:
         """Widen the profile CI95 of ``name`` in ``f`` (a one-parameter fit) by the
@@ -1207,6 +1260,7 @@ class Selector:
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
             self.evidence = cur_evidence
+            cur = self.refit_under(cur, name)
         # backward pruning with warm starts: the rest refitted without the term, then the
         # forward step's test (same reference, features, phi and Bonferroni count) on it.
         # The rest is refitted even when it is the model the last term was added to: on a
