@@ -167,6 +167,17 @@ def test_report_json_is_strict_json():
     json.dumps(out, allow_nan=False)
 
 
+def test_the_decisions_table_shows_a_term_refitted_under_a_later_filter():
+    from pistonslap.explain.report import _decisions_html
+    hist = [{"step": "add", "candidate": "pin_offset", "lr_drop": 412.9, "lr_threshold": 9.2,
+             "explained": 0.82},
+            {"step": "refit-under", "candidate": "pin_offset", "under": "tacho_offset",
+             "chi2_before": 552.88, "chi2": 202.35, "kept": True}]
+    page = "\n".join(_decisions_html(hist))
+    assert "<td>refit</td><td>pin_offset under tacho_offset</td>" in page
+    assert "chi2 552.9 -&gt; 202.3, kept" in page
+
+
 def test_gain_notes_name_a_far_gain_and_a_gain_at_its_bound():
     import math
     from pistonslap.explain.pipeline import gain_notes

@@ -246,7 +246,7 @@ def _html(report: dict, figs) -> str:
 def _decisions_html(history: list) -> list:
     """The naming step's decisions, one row each: what was tried, added, rejected or pruned
     and the numbers it was judged by (effective chi2 units)."""
-    rows = [h for h in history if h.get("step") in ("add", "reject", "prune-try", "prune")]
+    rows = [h for h in history if h.get("step") in ("add", "reject", "refit-under", "prune-try", "prune")]
     if not rows:
         return []
     e = html.escape
@@ -256,10 +256,17 @@ def _decisions_html(history: list) -> list:
     out = ["<h2>Decisions</h2><p>Each candidate that reached the test: its likelihood-ratio drop "
            "against the threshold, the share of the located excess it explains (and, where the "
            "model so far leaves a significant cylinder-pressure mismatch, the share of that), and "
-           "(one fit point) the drop again on the next simulated cycles.</p><table><tr><th>step</th>"
+           "(one fit point) the drop again on the next simulated cycles; a model term refitted "
+           "under a tacho edge added after it, chi2 before and after the refit.</p><table><tr><th>step</th>"
            "<th>candidate</th><th>LR drop</th><th>threshold</th><th>explains</th>"
            "<th>next cycles</th><th>threshold</th></tr>"]
     for h in rows:
+        if h["step"] == "refit-under":
+            what = (f"chi2 {h['chi2_before']:.1f} -> {h['chi2']:.1f}, "
+                    + ("kept" if h.get("kept") else "not kept"))
+            out.append(f"<tr><td>refit</td><td>{e(h['candidate'])} under {e(h['under'])}</td>"
+                       f"<td></td><td></td><td>{e(what)}</td><td></td><td></td></tr>")
+            continue
         ex, exp = h.get("explained"), h.get("explained_pressure")
         exs = "" if ex is None else f"{ex:.0%}" + ("" if exp is None else f" (pressure {exp:.0%})")
         out.append(f"<tr><td>{e(h['step'])}</td><td>{e(str(h.get('candidate', '')))}</td>"
