@@ -30,7 +30,10 @@ The loop (after the toy checks in the project notes):
    is screened and fitted at (``profile_filters``; no simulation), so the
    term's test compares two models each at its optimum; in a model of such
    filters only, the later screen runs the candidate's grid again with them
-   refitted instead of superposing.
+   refitted instead of superposing. The mirror: once such a filter is added
+   after one-parameter model terms, each of those is refitted as a
+   one-parameter fit with the filter refitted at its every point, and kept
+   where chi2 falls (``refit_under_filters``; :meth:`Selector.refit_under`).
 3. **Choose**: a term is added when its chi-square drop, in effective
    units (divided by ``phi``, the variance inflation of correlated
    neighbouring cells, :meth:`Selector.set_phi`), passes the likelihood-ratio
