@@ -618,6 +618,14 @@ class Selector:
         out.profile_state = _ProfileState(name, par, pts, run, ub, masked, refitted, model_at)
         return out
 
+    @staticmethod
+    def _held_ci(cur: FitResult, f: FitResult, name: str) -> dict:
+        """CI95 of ``f``, a one-parameter fit of ``name`` on top of ``cur``: the intervals of
+        ``cur`` for the terms it held, the fit's own for ``name`` and the filters refitted."""
+        return {**{n: v for n, v in cur.ci95.items() if n in f.model},
+                **{n: f.ci95[n] for n in f.refitted_filters if f.ci95.get(n)},
+                name: f.ci95.get(name, {})}
+
     def refit_under(self, cur: FitResult, added: str) -> FitResult:
         """``cur`` with each of its one-parameter model terms refitted now that the
         one-parameter filter ``added`` is in it (``SelectorSettings.refit_under_filters``).
@@ -650,12 +658,8 @@ class Selector:
                           + ", ".join(f"{n} {v:.4g}" for n, v in f.model[name].items())
                           + f" (was {', '.join(f'{v:.4g}' for v in cur.model[name].values())}); "
                           f"chi2 {cur.chi2:.1f} -> {f.chi2:.1f}")
-            ci = {**{n: v for n, v in cur.ci95.items() if n in cur.model},
-                  **{n: f.ci95[n] for n in f.refitted_filters if f.ci95.get(n)},
-                  name: f.ci95.get(name, {})}
+            f.ci95 = self._held_ci(cur, f, name)
             f.model = {n: f.model[n] for n in cur.model}
-            f.ci95 = ci
-            f.evidence_step = getattr(cur, "evidence_step", None)
             ev = getattr(self, "evidence", {}).get(name)
             if ev is not None:        # report.json: what the refit moved, and from where
                 ev["refitted_under"] = {"filter": added, "chi2_before": float(cur.chi2),
@@ -1256,9 +1260,7 @@ class Selector:
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
             # a one-parameter refit holds the earlier terms fixed: keep their intervals
             # (filters refitted on top of it keep the intervals of that refit)
-            f.ci95 = {**{n: v for n, v in cur.ci95.items() if n in f.model},
-                      **{n: f.ci95[n] for n in f.refitted_filters if f.ci95.get(n)},
-                      name: f.ci95.get(name, {})}
+            f.ci95 = self._held_ci(cur, f, name)
             cur = f
             cur_evidence = getattr(self, "evidence", {})
             cur_evidence[name] = f.evidence_step
