@@ -444,7 +444,7 @@ def test_a_filter_fit_runs_from_every_start_and_keeps_the_best_end():
 
 
 def test_a_filter_screen_hands_over_distinct_starts():
-    from pistonslap.explain.selector import _distinct_best
+    from pistonslap.explain.screening import _distinct_best
     grid = [{"frequency_hz": f, "damping_ratio": d} for f in (1.0, 2.0, 3.0, 4.0) for d in (0.01, 0.05)]
     chis = [5, 9, 1, 2, 3, 8, 7, 6]     # best: f 2 / d 0.01, then its neighbour f 2 / d 0.05 ...
     got = _distinct_best(grid, chis, 3)

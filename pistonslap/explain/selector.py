@@ -1,5 +1,9 @@
 """Step 3, name: screen, fit and choose candidates (the optimiser, apart from the library).
 
+This module holds the tests and the forward / backward loop (:class:`Selector`);
+the screen is in :mod:`.screening`, the fits and intervals in :mod:`.fits`
+(both mixed into :class:`Selector`).
+
 The loop (after the toy checks in the project notes):
 
 1. **Screen** every candidate not yet in the model by its sensitivity
@@ -56,21 +60,16 @@ The loop (after the toy checks in the project notes):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from .fits import FitResult, FitSteps
 from .problem import Problem
+from .screening import ScreenSteps
 
-__all__ = ["SelectorSettings", "FitResult", "Selector"]
-
-
-def _resonance(cand) -> bool:
-    """A post-simulation resonance (frequency x damping [x coupling]), screened on its own
-    grid; other filters (e.g. ``tacho_offset``) are screened like one-parameter physics."""
-    return any(p.name == "frequency_hz" for p in cand.parameters)
+__all__ = ["SelectorSettings", "FitResult", "Selector", "prefer_simpler"]
 
 
 @dataclass(frozen=True)
@@ -179,65 +178,6 @@ class SelectorSettings:
             raise ConfigError("bic_tie", self.bic_tie, "a number >= 0")
 
 
-@dataclass
-class FitResult:
-    model: dict                  #: {candidate: {param: value}}
-    chi2: float
-    n: int
-    k: int                       #: fitted parameters including the gain
-    comparisons: list
-    jac: np.ndarray | None = None
-    ci95: dict = field(default_factory=dict)
-    nfev: int = 0
-
-    #: variance inflation of chi2 from correlated neighbouring cells (1 = independent)
-    phi: float = 1.0
-    #: a one-parameter fit's profile for the report: ``u`` (unit coordinates), ``chi2``,
-    #: ``values`` and ``roughness_chi2``; None for other fits
-    profile: dict | None = None
-    #: what :meth:`Selector.widen_ci` needs to extend a one-parameter fit's profile
-    profile_state: "_ProfileState | None" = field(default=None, repr=False, compare=False)
-    #: filters of the model refitted on top of the fitted term (``profile_filters``)
-    refitted_filters: list = field(default_factory=list)
-
-    @property
-    def bic(self) -> float:
-        """BIC on the effective scale: ``chi2/phi + k ln(n/phi)``."""
-        return self.chi2 / self.phi + self.k * math.log(max(self.n / self.phi, 2.0))
-
-
-@dataclass
-class _ProfileState:
-    """A one-parameter fit's evaluated points and how to evaluate more (for widen_ci)."""
-    name: str                    #: the candidate whose parameter was fitted
-    par: object                  #: its Parameter
-    pts: dict                    #: {unit coordinate: (residual, chi2, comparisons)}
-    run: Callable                #: run(list of unit coordinates, tag): evaluates into ``pts``
-    ub: float                    #: the best unit coordinate
-    masked: FitResult            #: the fit on the candidate's own significance mask
-    #: {unit coordinate: (model, filter fit)} where ``profile_filters`` refitted filters
-    refitted: dict = field(default_factory=dict)
-    #: model_at(u): the model evaluated at unit coordinate ``u`` (refitted filters included)
-    model_at: Callable | None = None
-
-
-def _distinct_best(grid: list, chis, n: int) -> list:
-    """The ``n`` lowest-chi2 points of a filter's screen grid, each differing from those
-    taken in damping (or coupling) or by more than one grid step in frequency."""
-    freqs = sorted({g["frequency_hz"] for g in grid})
-    fi = {f: i for i, f in enumerate(freqs)}
-    out = []
-    for i in np.argsort(chis):
-        g = grid[int(i)]
-        same = [o for o in out if abs(fi[o["frequency_hz"]] - fi[g["frequency_hz"]]) <= 1
-                and all(o[k] == g[k] for k in g if k != "frequency_hz")]
-        if not same:
-            out.append(g)
-        if len(out) >= max(n, 1):
-            break
-    return out
-
-
 def prefer_simpler(scores, tie: float) -> int:
     """Index of the choice among ``scores`` = [(effective delta BIC, n_params), ...]: of
     those within ``tie`` of the lowest delta BIC, the fewest parameters, then the lowest."""
@@ -246,7 +186,7 @@ def prefer_simpler(scores, tie: float) -> int:
     return min(tied, key=lambda i: (scores[i][1], scores[i][0]))
 
 
-class Selector:
+class Selector(ScreenSteps, FitSteps):
     """Forward selection by BIC with backward pruning over a :class:`Problem`."""
 
     def __init__(self, problem: Problem, fit_ops: list[int], settings: SelectorSettings | None = None,
@@ -272,6 +212,8 @@ class Selector:
         #: per one-parameter model candidate, its simulated screen grid:
         #: (residual of the model it was screened on, [(u, residual), ...])
         self._signatures: dict = {}
+        #: per added term, what its test saw (``report.json`` ``found[].evidence``)
+        self.evidence: dict = {}
 
     def set_phi(self, comps) -> float:
         """Effective-sample-size factor of the residual from its lag-1 autocorrelation.
@@ -290,25 +232,6 @@ class Selector:
         rho = min(max(num / den if den > 0 else 0.0, 0.0), 0.8)
         self.phi = (1.0 + rho) / (1.0 - rho)
         return self.phi
-
-    def features_of(self, name: str) -> str:
-        """Which residual features carry candidate ``name``'s signature ("all" or "scatter")."""
-        return getattr(self.p.library[name], "signature_features", "all")
-
-    def res(self, comps, name: str | None = None) -> np.ndarray:
-        """Residual vector of ``comps`` on the features of candidate ``name`` (all if None).
-
-        A stochastic candidate (cycle-to-cycle combustion variation) is judged on the
-        scatter features only: its effect on the cycle means is one random draw, and
-        picking the best of several draws would reward luck.
-        """
-        if name is not None and self.features_of(name) == "scatter":
-            return np.concatenate([c.scatter_vector() for c in comps])
-        return self.p.residual(comps)
-
-    def phi_of(self, name: str | None) -> float:
-        # the few scatter features (one per band) are treated as independent
-        return 1.0 if name is not None and self.features_of(name) == "scatter" else self.phi
 
     def lr_drop(self, without: FitResult, with_: FitResult, name: str) -> float:
         """Chi-square drop (effective units) that candidate ``name`` gives.
@@ -337,59 +260,6 @@ class Selector:
         """Chi-square drop (effective units) a ``k``-parameter addition needs (Bonferroni)."""
         from scipy.stats import chi2 as chi2_dist
         return float(chi2_dist.isf(self.st.alpha / max(int(n_tests), 1), max(int(k), 1)))
-
-    # -- helpers ------------------------------------------------------------
-    def _params(self, names):
-        return [(n, p) for n in names for p in self.p.library[n].parameters]
-
-    def _model_from_u(self, names, base_model, u):
-        """``base_model`` (every term it holds) with the parameters of ``names`` set from ``u``."""
-        model = {n: dict(v) for n, v in base_model.items()}
-        for n in names:
-            model.setdefault(n, {})
-        for (n, p), x in zip(self._params(names), u):
-            model[n][p.name] = p.from_unit(x)
-        return model
-
-    def _u_from_model(self, names, model):
-        return np.array([p.to_unit(model[n][p.name]) for n, p in self._params(names)])
-
-    def _result(self, model, comps, jac=None, nfev=0) -> FitResult:
-        r = self.p.residual(comps)
-        k = sum(self.p.library[n].n_params for n in model) + 1
-        return FitResult(model=model, chi2=float(r @ r), n=r.size, k=k, comparisons=comps,
-                         jac=jac, nfev=nfev, phi=self.phi)
-
-    def evaluate(self, model: dict, label="") -> FitResult:
-        comps = self.p.compare([model], self.ops, label)[0]
-        return self._result(model, comps)
-
-    def profiled(self, model: dict, candidate: str) -> list[str]:
-        """The filters of ``model`` refitted where ``candidate`` is screened or fitted in it
-        (``SelectorSettings.profile_filters``): its one-parameter filters other than the
-        candidate, when the candidate is a model term (a filter candidate is itself the fit)."""
-        if not self.st.profile_filters or self.p.library[candidate].kind != "model":
-            return []
-        return [n for n in model if n != candidate and self.p.library[n].kind == "filter"
-                and self.p.library[n].n_params == 1]
-
-    def compare_profiled(self, models: list[dict], candidates: list[str],
-                         label: str = "") -> list[tuple[dict, list, FitResult | None]]:
-        """``(model, comparisons, filter fit)`` of each of ``models`` (``candidates[i]`` the term
-        evaluated in ``models[i]``) at the fit points, with the :meth:`profiled` filters refitted
-        warm on top of it (no simulation beyond the models' own); the filter fit is None where
-        nothing was refitted."""
-        comps = self.p.compare(models, self.ops, label)
-        out = []
-        for m, cand, c in zip(models, candidates, comps):
-            names = self.profiled(m, cand)
-            if not names:
-                out.append((m, c, None))
-                continue
-            r = self.p.residual(c)
-            f = self._fit_ls(names, self._u_from_model(names, m), m, False, f"{label} (filters refitted)")
-            out.append((f.model, f.comparisons, f) if f.chi2 < float(r @ r) else (m, c, None))
-        return out
 
     def explained_share(self, without: FitResult, with_: FitResult, remaining: float) -> float:
         """Share of ``remaining`` (located excess chi2) that adding a term removes, from its
@@ -431,201 +301,6 @@ class Selector:
         m = self.sig_mask
         return float(np.sum(z[m] ** 2) - m.sum()) + sc
 
-    # -- fitting ------------------------------------------------------------
-    def fit(self, names: list[str], start_models: list[dict], label: str = "") -> FitResult:
-        """Bounded least squares of the parameters of ``names`` from the best of ``start_models``
-        (post-simulation filters only: from each of them, the best end kept)."""
-        import time
-        t0 = time.perf_counter()
-        names = list(names)
-        if not names:
-            return self.evaluate({}, label)
-        new = self.p.library[names[-1]]
-        if new.kind == "model" and new.n_params == 1:
-            out = self._fit_1d(names, start_models, label)
-            self.fit_seconds += time.perf_counter() - t0
-            return out
-        if new.kind == "filter" and any(self.p.library[n].kind == "model" for n in names[:-1]):
-            # a filter on top of model terms: those stay at their warm values (as a
-            # one-parameter refit holds the others), so no fit evaluation simulates;
-            # backward pruning refits the rest
-            names = [n for n in names if self.p.library[n].kind == "filter"]
-        starts = [self._u_from_model(names, m) for m in start_models]
-        # multiple starts: evaluate them together, refine the best
-        res0 = self.p.compare([self._model_from_u(names, m, u) for m, u in zip(start_models, starts)],
-                              self.ops, label + " starts")
-        chis = [float(np.sum(self.p.residual(c) ** 2)) for c in res0]
-        i0 = int(np.argmin(chis))
-        has_model = any(self.p.library[n].kind == "model" for n in names)
-        # filters only (no simulation): least squares from every start; else from the best
-        order = (list(np.argsort(chis)) if not has_model else [i0])
-        best_fit = None
-        for i in order:
-            f = self._fit_ls(names, starts[i], start_models[i], has_model, label)
-            if best_fit is None or f.chi2 < best_fit.chi2 - 1e-9:
-                best_fit = f
-        self.fit_seconds += time.perf_counter() - t0
-        return best_fit
-
-    def _fit_ls(self, names, u0, template, has_model: bool, label: str) -> FitResult:
-        """Bounded least squares in unit coordinates from ``u0`` (the rest of ``template`` held)."""
-        x0 = np.clip(u0, 0.0, 1.0)
-        cache: dict = {}
-
-        def batch(xs):
-            todo = [x for x in xs if x.tobytes() not in cache]
-            if todo:
-                comps = self.p.compare([self._model_from_u(names, template, x) for x in todo],
-                                       self.ops, label)
-                for x, c in zip(todo, comps):
-                    cache[x.tobytes()] = self.p.residual(c)
-            return [cache[x.tobytes()] for x in xs]
-
-        def fun(x):
-            return batch([np.asarray(x, float)])[0]
-
-        kinds = [self.p.library[n].kind for n, _ in self._params(names)]
-
-        def jac(x):
-            x = np.asarray(x, float)
-            pts = []
-            for i in range(x.size):
-                h = self.st.fd_step if kinds[i] == "model" else self.st.fd_step_filter
-                xi = x.copy()
-                xi[i] = x[i] + h if x[i] + h <= 1.0 else x[i] - h
-                pts.append(xi)
-            rs = batch([x] + pts)
-            return np.column_stack([(rs[i + 1] - rs[0]) / (pts[i][i] - x[i]) for i in range(x.size)])
-
-        nfev = self.st.max_nfev_model if has_model else self.st.max_nfev_filter
-        ls = least_squares(fun, x0, jac=jac, bounds=(0.0, 1.0), method="trf", max_nfev=nfev,
-                           x_scale=1.0, diff_step=None)
-        xb = ls.x
-        # the optimiser may end on a worse point than one it saw; keep the best seen
-        best = min(cache.items(), key=lambda kv: float(kv[1] @ kv[1]))
-        if float(best[1] @ best[1]) < float(ls.fun @ ls.fun) - 1e-9:
-            xb = np.frombuffer(best[0], dtype=float).copy()
-        model = self._model_from_u(names, template, xb)
-        comps = self.p.compare([model], self.ops, label)[0]
-        J = jac(xb) if xb.size else None
-        out = self._result(model, comps, jac=J, nfev=len(cache))
-        out.ci95 = self._ci95(names, xb, out)
-        return out
-
-    def refit_starts(self, model: dict, step: float = 0.1) -> list[dict]:
-        """Starts for refitting ``model`` warm: itself, and when its last term is a
-        one-parameter model candidate, a bracket of ``step`` (unit coordinates) either
-        side and its "absent" value, so the refit has a profile to take a CI95 from
-        (one start alone gives a flat profile: a CI over the whole range)."""
-        starts = [model]
-        name = list(model)[-1] if model else None
-        cand = self.p.library[name] if name else None
-        if cand is None or cand.kind != "model" or cand.n_params != 1:
-            return starts
-        par = cand.parameters[0]
-        u0 = par.to_unit(model[name][par.name])
-        for u in (u0 - step, u0 + step):
-            starts.append({**model, name: {par.name: par.from_unit(min(max(u, 0.0), 1.0))}})
-        if par.nominal is not None:
-            starts.append({**model, name: {par.name: par.nominal}})
-        return starts
-
-    def _fit_1d(self, names, start_models, label) -> FitResult:
-        """One model parameter (the last term's), the others held at their warm values.
-
-        Simulations are the cost, so the search runs on a surrogate: the
-        residual *vector* is interpolated quadratically through the best
-        evaluated point and its neighbours (every start is an evaluation),
-        its chi2 minimised on a fine grid, and only that minimum confirmed
-        with a real simulation; repeated ``refine_1d`` times or until the
-        step is below 0.005 in unit coordinates. The CI95 is the profile
-        interval ``chi2 <= chi2_min + 3.84 s^2 phi`` on the same surrogate
-        (with ``s^2 = max(1, chi2_min / (n - k))``: misfit widens it), widened
-        by :meth:`widen_ci` for the term the forward step adds.
-        """
-        name = names[-1]
-        par = self.p.library[name].parameters[0]
-        template = {n: dict(v) for n, v in start_models[0].items()}
-        pts: dict = {}
-
-        # the starts' own values (a screen grid point, "absent"), not their rounded unit
-        # coordinates mapped back: a value a hair off is another simulation (and, slap
-        # being chaotic, another answer) where the screen has already run the exact one
-        exact: dict = {}
-
-        refitted: dict = {}      # u -> (the model with its profiled filters refitted, their fit)
-
-        def model_at(u, raw=False):
-            if not raw and u in refitted:
-                return {n: dict(v) for n, v in refitted[u][0].items()}
-            m = {n: dict(v) for n, v in template.items()}
-            m.setdefault(name, {})[par.name] = exact.get(u, par.from_unit(u))
-            return m
-
-        def run(us, tag):
-            us = [round(float(min(max(u, 0.0), 1.0)), 6) for u in us]
-            todo = sorted({u for u in us if u not in pts})
-            if todo:
-                got = self.compare_profiled([model_at(u, raw=True) for u in todo], [name] * len(todo),
-                                            f"{label} {tag}")
-                for u, (m, c, ff) in zip(todo, got):
-                    if ff is not None:
-                        refitted[u] = (m, ff)
-                    r = self.res(c, name)
-                    pts[u] = (r, float(r @ r), c)
-
-        start_us = []
-        for m in start_models:
-            v = float(m[name][par.name])
-            u = round(float(min(max(par.to_unit(v), 0.0), 1.0)), 6)
-            exact.setdefault(u, min(max(v, par.lo), par.hi))
-            start_us.append(u)
-        run(start_us, "starts")
-        for _ in range(max(self.st.refine_1d, 0)):
-            us = np.array(sorted(pts))
-            ub = min(pts, key=lambda u: pts[u][1])
-            u_new = self._surrogate_min(us, pts, ub)
-            if u_new is None or min(abs(u_new - u) for u in us) < 0.005:
-                break
-            run([u_new], "confirm")
-        ub = min(pts, key=lambda u: pts[u][1])
-        r, chi2, comps = pts[ub]
-        model = model_at(ub)
-        # Jacobian from the surrogate (for the report); the CI comes from the profile
-        us = np.array(sorted(pts))
-        J = self._surrogate_slope(us, pts, ub)
-        out = self._result(model, comps, jac=J[:, None] if J is not None else None, nfev=len(pts))
-        phi_keep = self.phi
-        self.phi = self.phi_of(name)
-        try:
-            masked = FitResult(model=model, chi2=chi2, n=r.size, k=out.k, comparisons=comps,
-                               phi=self.phi)
-            lo, hi = self._profile_ci(us, pts, ub, masked)
-        finally:
-            self.phi = phi_keep
-        ci = {n: {} for n in model}
-        for n, vals in model.items():
-            for p_ in self.p.library[n].parameters:
-                ci[n][p_.name] = [vals[p_.name], vals[p_.name]]
-        ci[name][par.name] = [par.from_unit(lo), par.from_unit(hi)]
-        if ub in refitted:       # the refitted filters' own intervals (the new term held)
-            ci.update({n: v for n, v in refitted[ub][1].ci95.items() if n != name})
-            out.refitted_filters = self.profiled(model, name)
-        out.ci95 = ci
-        out.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
-                       "roughness_chi2": 0.0,
-                       "values": [par.from_unit(u) for u in us]}
-        out.profile_state = _ProfileState(name, par, pts, run, ub, masked, refitted, model_at)
-        return out
-
-    @staticmethod
-    def _held_ci(cur: FitResult, f: FitResult, name: str) -> dict:
-        """CI95 of ``f``, a one-parameter fit of ``name`` on top of ``cur``: the intervals of
-        ``cur`` for the terms it held, the fit's own for ``name`` and the filters refitted."""
-        return {**{n: v for n, v in cur.ci95.items() if n in f.model},
-                **{n: f.ci95[n] for n in f.refitted_filters if f.ci95.get(n)},
-                name: f.ci95.get(name, {})}
-
     def refit_under(self, cur: FitResult, added: str) -> FitResult:
         """``cur`` with each of its one-parameter model terms refitted now that the
         one-parameter filter ``added`` is in it (``SelectorSettings.refit_under_filters``).
@@ -660,432 +335,13 @@ class Selector:
                           f"chi2 {cur.chi2:.1f} -> {f.chi2:.1f}")
             f.ci95 = self._held_ci(cur, f, name)
             f.model = {n: f.model[n] for n in cur.model}
-            ev = getattr(self, "evidence", {}).get(name)
+            ev = self.evidence.get(name)
             if ev is not None:        # report.json: what the refit moved, and from where
                 ev["refitted_under"] = {"filter": added, "chi2_before": float(cur.chi2),
                                         "chi2_after": float(f.chi2),
                                         **{f"{p}_before": float(v) for p, v in cur.model[name].items()}}
             cur = f
         return cur
-
-    def widen_ci(self, f: FitResult, name: str) -> float:
-        """Widen the profile CI95 of ``name`` in ``f`` (a one-parameter fit) by the
-        objective's roughness; returns that roughness (chi2 units; 0 when not measured).
-
-        One-cycle slap runs are chaotic in their parameters: chi2 a hair either side
-        of the best point can differ by far more than the 3.84 the profile interval
-        allows (pin offset, benchmark trial 1: 264 at 0.742 mm, 452 at 0.764 mm), so
-        that interval missed the true value half the time. Two runs ``roughness_step``
-        either side of the best point measure the spread ``s_r``; a difference of two
-        such values is uncertain by ``sqrt(2) s_r``, so ``1.96 sqrt(2) s_r`` joins the
-        threshold. Run for the term being added only (two simulations per fit point).
-        """
-        state = f.profile_state
-        d = float(self.st.roughness_step)
-        if state is None or d <= 0 or state.name != name:
-            return 0.0
-        par, pts, run, ub, masked = state.par, state.pts, state.run, state.ub, state.masked
-        run([ub - d, ub + d], "roughness")
-        near = [pts[u][1] for u in pts if abs(u - ub) <= d * 1.001]
-        rough = float(np.std(near, ddof=1)) if len(near) >= 2 else 0.0
-        us = np.array(sorted(pts))
-        phi_keep = self.phi
-        self.phi = self.phi_of(name)
-        try:
-            lo, hi = self._profile_ci(us, pts, ub, masked, rough)
-        finally:
-            self.phi = phi_keep
-        us_s = self._smoothed(f, state, us, d)
-        if us_s is not None:
-            us = np.array(sorted(pts))
-            lo, hi = min(lo, us_s), max(hi, us_s)
-        f.ci95.setdefault(name, {})[par.name] = [par.from_unit(lo), par.from_unit(hi)]
-        f.profile = {"u": [float(u) for u in us], "chi2": [pts[u][1] for u in us],
-                     "roughness_chi2": rough, "values": [par.from_unit(u) for u in us],
-                     "estimate": "lowest point" if us_s is None else "smoothed minimum",
-                     "best_u": float(state.ub if us_s is None else us_s)}
-        return rough
-
-    def _smoothed(self, f: FitResult, state: "_ProfileState", us, d: float):
-        """Move a one-parameter fit to its profile's smoothed minimum (simulated there);
-        returns that unit coordinate, or None when it stays at the lowest point."""
-        bw = float(self.st.smooth_bandwidth)
-        if bw <= 0:
-            return None
-        from .profile import smoothed_minimum
-        u_s = smoothed_minimum(us, [state.pts[u][1] for u in us], bw)
-        if u_s is None or abs(u_s - state.ub) <= d * 1.001:
-            return None
-        u_s = round(float(u_s), 6)
-        state.run([u_s], "smoothed minimum")
-        comps = state.pts[u_s][2]
-        if state.refitted and state.model_at is not None:   # as evaluated there (filters refitted)
-            f.model = state.model_at(u_s)
-        else:
-            f.model = {n: dict(v) for n, v in f.model.items()}
-            f.model[state.name][state.par.name] = state.par.from_unit(u_s)
-        if u_s in state.refitted:          # the refitted filters' intervals there
-            f.ci95.update({n: v for n, v in state.refitted[u_s][1].ci95.items() if n != state.name})
-        new = self._result(f.model, comps, jac=f.jac, nfev=f.nfev + 1)
-        f.chi2, f.n, f.comparisons, f.nfev = new.chi2, new.n, new.comparisons, new.nfev
-        return u_s
-
-    @staticmethod
-    def _neighbours(us, ub):
-        i = int(np.searchsorted(us, ub))
-        if us.size < 3:
-            return None
-        i = min(max(i, 1), us.size - 2)
-        return us[i - 1:i + 2]
-
-    def _quad(self, us, pts, ub):
-        """(u0, u1, u2) and the quadratic surrogate r(u) through them."""
-        tri = self._neighbours(us, ub)
-        if tri is None:
-            return None, None
-        R = [pts[u][0] for u in tri]
-
-        def r_at(u):
-            u = np.atleast_1d(u)[:, None]
-            l0 = (u - tri[1]) * (u - tri[2]) / ((tri[0] - tri[1]) * (tri[0] - tri[2]))
-            l1 = (u - tri[0]) * (u - tri[2]) / ((tri[1] - tri[0]) * (tri[1] - tri[2]))
-            l2 = (u - tri[0]) * (u - tri[1]) / ((tri[2] - tri[0]) * (tri[2] - tri[1]))
-            return l0 * R[0] + l1 * R[1] + l2 * R[2]
-        return tri, r_at
-
-    def _surrogate_min(self, us, pts, ub):
-        tri, r_at = self._quad(us, pts, ub)
-        if tri is None:
-            return None
-        # search between the outer neighbours of the best point, never past them
-        grid = np.linspace(tri[0], tri[2], 241)
-        chi = np.sum(r_at(grid) ** 2, axis=1)
-        return float(grid[int(np.argmin(chi))])
-
-    def _surrogate_slope(self, us, pts, ub):
-        tri, r_at = self._quad(us, pts, ub)
-        if tri is None:
-            return None
-        h = 1e-4
-        return (r_at(ub + h)[0] - r_at(ub - h)[0]) / (2 * h)
-
-    def _profile_ci(self, us, pts, ub, res: FitResult, roughness: float = 0.0):
-        """Unit-coordinate profile CI95 around ``ub`` (surrogate near the minimum,
-        linear interpolation of the evaluated chi2 farther out).
-
-        ``roughness``: standard deviation of chi2 between runs a hair apart (the
-        objective's own noise); a difference of two such values is uncertain by
-        ``sqrt(2)`` times it, so ``1.96 sqrt(2) roughness`` is added to the threshold.
-        """
-        s2 = max(1.0, res.chi2 / self.phi / max(res.n / self.phi - res.k, 1.0))
-        limit = res.chi2 + 3.84 * s2 * self.phi + 1.96 * math.sqrt(2.0) * roughness
-        tri, r_at = self._quad(us, pts, ub)
-        grid = np.linspace(0.0, 1.0, 2001)
-        chi = np.interp(grid, us, [pts[u][1] for u in us])
-        if tri is not None:
-            m = (grid >= tri[0]) & (grid <= tri[2])
-            chi[m] = np.minimum(np.sum(r_at(grid[m]) ** 2, axis=1), np.maximum(chi[m], res.chi2))
-        k = int(np.argmin(np.abs(grid - ub)))
-        a = b = k
-        while a > 0 and chi[a - 1] <= limit:
-            a -= 1
-        while b < grid.size - 1 and chi[b + 1] <= limit:
-            b += 1
-        lo, hi = float(grid[a]), float(grid[b])
-        # a chaotic objective can have another valley, apart from the best point's, that
-        # the data do not rule out: every evaluated point under the limit stays inside
-        inside = [float(u) for u in us if pts[u][1] <= limit]
-        return min([lo] + inside), max([hi] + inside)
-
-    def _ci95(self, names, u, res: FitResult) -> dict:
-        if res.jac is None or res.jac.size == 0:
-            return {}
-        J = res.jac
-        p = J.shape[1]
-        s2 = max(1.0, res.chi2 / self.phi / max(res.n / self.phi - p - 1, 1))
-        cov = np.linalg.pinv(J.T @ J) * s2 * self.phi
-        out: dict = {}
-        for i, (n, par) in enumerate(self._params(names)):
-            d = 1.96 * math.sqrt(max(cov[i, i], 0.0))
-            lo, hi = par.from_unit(u[i] - d), par.from_unit(u[i] + d)
-            out.setdefault(n, {})[par.name] = [lo, hi]
-        return out
-
-    # -- screening ----------------------------------------------------------
-    def _filter_grid(self, cand, current: dict):
-        """Grid of trial values for a filter candidate (frequency x damping x coupling)."""
-        pars = {p.name: p for p in cand.parameters}
-        freqs = self._filter_freqs(cand)
-        damps = [pars["damping_ratio"].from_unit(0.3), pars["damping_ratio"].from_unit(0.75)]
-        grid = []
-        for f in freqs:
-            for d in damps:
-                if "coupling" in pars:
-                    for g in (-0.6, 1.5, 5.0):
-                        grid.append({"frequency_hz": float(f), "damping_ratio": float(d), "coupling": g})
-                else:
-                    grid.append({"frequency_hz": float(f), "damping_ratio": float(d)})
-        return grid
-
-    def _filter_local(self, cand, g: dict) -> list[dict]:
-        """A finer grid around filter screen point ``g``: frequency within half a coarse
-        step either side (5 points), damping a sixth of its unit range either side, the
-        coupling scaled by 0.6 and 1.6 (kept within bounds). The coarse grid's 10 %
-        frequency steps are wider than a light mode's half-power band (2 zeta: 2.7 % at
-        zeta 0.0135), so its best point can sit on the flank of a narrow resonance
-        (benchmark seed 3 trial 4: screen score 7.7 against the true mode's 13.7)."""
-        pars = {p.name: p for p in cand.parameters}
-        fs = self._filter_freqs(cand)
-        step = (fs[-1] / fs[0]) ** (0.5 / max(fs.size - 1, 1))     # half a coarse step
-        freqs = [g["frequency_hz"] * step ** t for t in (-1.0, -0.5, 0.0, 0.5, 1.0)]
-        dz = pars["damping_ratio"]
-        ud = dz.to_unit(g["damping_ratio"])
-        damps = sorted({dz.from_unit(min(max(ud + d, 0.0), 1.0)) for d in (-1 / 6, 1 / 6)}
-                       | {g["damping_ratio"]})
-        if "coupling" in pars:
-            cp = pars["coupling"]
-            coups = sorted({min(max(g["coupling"] * m, cp.lo), cp.hi) for m in (0.6, 1.0, 1.6)})
-        else:
-            coups = [None]
-        fr = pars["frequency_hz"]
-        out = []
-        for f in freqs:
-            f = min(max(f, fr.lo), fr.hi)
-            for d in damps:
-                for c in coups:
-                    v = {"frequency_hz": float(f), "damping_ratio": float(d)}
-                    if c is not None:
-                        v["coupling"] = float(c)
-                    if v != g:
-                        out.append(v)
-        return out
-
-    def _filter_freqs(self, cand) -> np.ndarray:
-        """The coarse grid's frequencies (Hz): log-spaced over the bands, within bounds."""
-        fr = {p.name: p for p in cand.parameters}["frequency_hz"]
-        bands = self.p.rec_features[0].bands_hz
-        fmax = min(fr.hi, float(bands[-1][1]))
-        fmin = max(fr.lo, float(bands[0][0]))
-        return np.geomspace(fmin, fmax, self.st.filter_grid)
-
-    def _grid_row(self, current: FitResult, name: str, pts: list, store: bool = True) -> dict:
-        """Screen row of a one-parameter model candidate from ``pts`` = [(u, residual), ...]
-        (``store``: keep them as the candidate's signature for later superposed screens)."""
-        r_ref = self.res(self.absent(current, name).comparisons, name)
-        if store:
-            self._signatures[name] = (r_ref, list(pts))
-        chi_ref = float(r_ref @ r_ref)
-        pts = sorted(pts, key=lambda t: t[0])
-        chis = [float(r @ r) for _, r in pts]
-        i = int(np.argmin(chis))
-        sgn = pts[i][1] - r_ref
-        corr = -float(r_ref @ sgn) / math.sqrt(max(float(sgn @ sgn) * chi_ref, 1e-300))
-        par = self.p.library[name].parameters[0]
-        starts = [{par.name: par.from_unit(u)} for u, _ in pts]
-        return {"candidate": name, "score": (chi_ref - chis[i]) * self.phi / self.phi_of(name),
-                "start": starts[i], "starts": starts, "method": "grid", "correlation": corr,
-                "features": self.features_of(name), "grid": pts}
-
-    def _refine(self, current: FitResult, rows: list[dict]) -> list[dict]:
-        """The grid of the ``shortlist`` best one-parameter model candidates, ``refine_grid``
-        times finer (odd: it holds the coarse points), then the rows re-sorted.
-
-        A response can have a basin narrower than the coarse spacing (pin offset: chi2 308
-        at the true 1.1 mm, 638-1000 within 0.3 mm of it); refining only the candidates
-        the fit will consider costs (m - 1) n simulations each instead of for all.
-        """
-        m = int(self.st.refine_grid)
-        if m <= 1:
-            return rows
-        n = self.st.screen_grid * m
-        fine = (np.arange(n) + 0.5) / n
-        top = [r for r in rows if r.get("grid") is not None and r["method"] == "grid"
-               and self.p.library[r["candidate"]].kind == "model"][:self.st.shortlist]
-        models, meta = [], []
-        for r in top:
-            name = r["candidate"]
-            par = self.p.library[name].parameters[0]
-            have = [u for u, _ in r["grid"]]
-            for u in fine:
-                if min(abs(u - h) for h in have) > 1e-9:
-                    models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
-                    meta.append((r, float(u)))
-        if not models:
-            return rows
-        got = self.compare_profiled(models, [r["candidate"] for r, _ in meta],
-                                    "sensitivities (refined grid)")
-        extra: dict = {}
-        for (r, u), (_, c, _) in zip(meta, got):
-            extra.setdefault(r["candidate"], []).append((u, self.res(c, r["candidate"])))
-        out = [self._grid_row(current, r["candidate"], r["grid"] + extra[r["candidate"]],
-                              store=not self.profiled(current.model, r["candidate"]))
-               if r["candidate"] in extra else r for r in rows]
-        out.sort(key=lambda r: -r["score"])
-        return out
-
-    def screen(self, current: FitResult, exclude: set) -> list[dict]:
-        """Score each candidate not in the model; best first."""
-        import time
-        t0 = time.perf_counter()
-        ops_keep = self.ops
-        try:
-            if self.screen_ops and list(self.screen_ops) != list(self.ops):
-                # screening (a grid per candidate) runs at fewer operating points than the
-                # fit: at nine points it would otherwise be most of the cost
-                self.ops = list(self.screen_ops)
-                current = self.evaluate(current.model, "screen reference")
-            rows = self._screen(current, exclude)
-            rows = self._refine(current, rows)
-            for r in rows:
-                r.pop("grid", None)
-            self.screens.append([{k: v for k, v in r.items() if k in ("candidate", "score", "method",
-                                                                       "correlation")} for r in rows])
-            return rows
-        finally:
-            self.ops = ops_keep
-            self.screen_seconds += time.perf_counter() - t0
-
-    def _screen(self, current: FitResult, exclude: set) -> list[dict]:
-        r0 = r0_all = self.p.residual(current.comparisons)
-        chi0 = chi0_all = float(r0 @ r0)
-        rows = []
-        probes_models, probe_meta = [], []
-        grid_models = []
-        for name, cand in self.p.library.items():
-            if name in exclude or name in current.model:
-                continue
-            if cand.kind == "filter" and _resonance(cand):
-                grid = self._filter_grid(cand, current.model)
-                models = [{**current.model, name: g} for g in grid]
-                comps = self.p.compare(models, self.ops, f"screen {name}")
-                chis = [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
-                # the starts are distinct on the coarse grid; refining moves each to the best
-                # point of its own local grid (so they stay apart)
-                seeds = _distinct_best(grid, chis, self.st.filter_starts)
-                starts = [(chis[grid.index(b)], b) for b in seeds]
-                if self.st.filter_refine:
-                    local = [(k, g) for k, b in enumerate(seeds) for g in self._filter_local(cand, b)]
-                    lcomps = self.p.compare([{**current.model, name: g} for _, g in local], self.ops,
-                                            f"screen {name} (refined)")
-                    for (k, g), c in zip(local, lcomps):
-                        c2 = float(np.sum(self.p.residual(c) ** 2))
-                        if c2 < starts[k][0]:
-                            starts[k] = (c2, g)
-                best_chi, best = min(starts, key=lambda t: t[0])
-                rows.append({"candidate": name, "score": chi0_all - best_chi, "start": best,
-                             "starts": [g for _, g in sorted(starts, key=lambda t: t[0])],
-                             "method": "grid"})
-            elif cand.n_params == 1 and self.st.screen_grid > 0:
-                # a model of filters only gives the first screen's simulations exactly, so the
-                # grid is run again (no simulation) where those filters are refitted at it
-                exact = bool(self.profiled(current.model, name)) and all(
-                    self.p.library[n].kind == "filter" for n in current.model)
-                if current.model and self.st.rescreen == "superpose" and name in self._signatures \
-                        and cand.kind == "model" and not exact:   # a filter's grid simulates nothing
-                    rows.append(self._superposed_row(current, name))
-                else:
-                    grid_models.append((name, cand))
-            else:
-                for par in cand.parameters:
-                    base = {p.name: (p.nominal if p.nominal is not None else p.start_value)
-                            for p in cand.parameters}
-                    u0 = par.to_unit(base[par.name])
-                    if self.st.two_sided_probes:
-                        signs = (+1, -1)
-                    else:   # one probe; the linear signature also predicts the other side
-                        signs = (+1,) if u0 + self.st.probe <= 1.0 else (-1,)
-                    for sgn in signs:
-                        u1 = u0 + sgn * self.st.probe
-                        if not 0.0 <= u1 <= 1.0:
-                            continue
-                        vals = dict(base)
-                        vals[par.name] = par.from_unit(u1)
-                        probes_models.append({**current.model, name: vals})
-                        probe_meta.append((name, par, base, u0, u1))
-        if grid_models:
-            # one-parameter model physics: its response over an even grid of the bounds
-            # (slap is not linear in clearance or friction; a single small probe can miss
-            # a candidate whose effect only grows past it). One simulation per point and
-            # operating point, all reused as the starts of the fit.
-            models, meta = [], []
-            for name, cand in grid_models:
-                par = cand.parameters[0]
-                n = self.st.screen_grid if cand.kind == "model" else max(self.st.filter_grid_1d, 1)
-                for u in (np.arange(n) + 0.5) / n:
-                    models.append({**current.model, name: {par.name: par.from_unit(float(u))}})
-                    meta.append((name, par, float(u)))
-            got = self.compare_profiled(models, [m[0] for m in meta], "sensitivities")
-            by: dict = {}
-            for (name, par, u), (_, c, _) in zip(meta, got):
-                by.setdefault(name, []).append((u, self.res(c, name)))
-            for name, cand in grid_models:
-                # a grid with refitted filters is not the candidate's own signature (kept
-                # for the superposed screens of later steps)
-                rows.append(self._grid_row(current, name, by[name],
-                                           store=not self.profiled(current.model, name)))
-        if probes_models:
-            comps = self.p.compare(probes_models, self.ops, "sensitivities")
-            best: dict = {}
-            for (name, par, base, u0, u1), c in zip(probe_meta, comps):
-                r1 = self.p.residual(c)
-                r0 = r0_all
-                if self.p.cycles_for({name: base}) != self.p.cycles_for({}):
-                    # a candidate simulated over more cycles is compared with the current
-                    # model over as many (else averaging alone would look like a signature)
-                    r0 = self.p.residual(self.absent(current, name).comparisons)
-                chi0 = float(r0 @ r0)
-                s = r1 - r0                       # secant signature of this probe
-                ss = float(s @ s)
-                chi1 = float(r1 @ r1)
-                alpha = -float(r0 @ s) / ss if ss > 0 else 0.0
-                # the signature predicts the best step alpha*(u1-u0), kept within bounds
-                d = u1 - u0
-                lo_a, hi_a = sorted(((0.0 - u0) / d, (1.0 - u0) / d))
-                if self.st.two_sided_probes:
-                    lo_a = 0.0
-                a = min(max(alpha, lo_a), hi_a)
-                pred = chi0 - float(np.sum((r0 + a * s) ** 2))
-                corr = -float(r0 @ s) / math.sqrt(max(ss * chi0, 1e-300))
-                score = max(pred, chi0 - chi1)
-                starts = [dict(base, **{par.name: par.from_unit(u1 if a >= 0 else u0 - d)})]
-                if abs(a - 1.0) > 0.2 and abs(a + 1.0) > 0.2:
-                    starts.append(dict(base, **{par.name: par.from_unit(u0 + a * d)}))
-                row = {"candidate": name, "score": score, "start": starts[0], "starts": starts,
-                       "method": "probe", "correlation": corr, "probe_chi2_drop": chi0 - chi1}
-                if name not in best or score > best[name]["score"]:
-                    if name in best:   # keep the other direction's starts as extra starts
-                        row["starts"] = row["starts"] + best[name]["starts"]
-                    best[name] = row
-                else:
-                    best[name]["starts"] = best[name]["starts"] + starts
-            rows.extend(best.values())
-        rows.sort(key=lambda r: -r["score"])
-        return rows
-
-    def _superposed_row(self, current: FitResult, name: str) -> dict:
-        """Screen row of ``name`` on ``current`` from its first screen's grid: each grid
-        point's residual change (against the model it was screened on) added to the current
-        residual. Exact for effects that add; a ranking otherwise, which the fit (simulated)
-        then checks."""
-        r0, pts0 = self._signatures[name]
-        r_cur = self.res(self.absent(current, name).comparisons, name)
-        if r_cur.size != r0.size:
-            raise ValueError(f"superposed screen of {name}: residual sizes differ")
-        row = self._grid_row(current, name, [(u, r_cur + (r - r0)) for u, r in pts0], store=False)
-        row["method"] = "superposed"
-        return row
-
-    def absent(self, current: FitResult, name: str) -> FitResult:
-        """``current`` with candidate ``name`` at its "absent" values, simulated as the
-        candidate's fits are (same cycles): the reference of its likelihood-ratio test."""
-        cand = self.p.library[name]
-        if any(p.nominal is None for p in cand.parameters) or \
-                self.p.cycles_for({name: cand.nominal_values()}) == self.p.cycles_for({}):
-            return current
-        # the filters refitted there too, as at the candidate's own points (same footing)
-        m, comps, _ = self.compare_profiled([{**current.model, name: cand.nominal_values()}], [name],
-                                            f"{name} absent")[0]
-        return self._result(m, comps)
 
     def _screen_drop(self, cur: FitResult, f: FitResult, name: str) -> float:
         """Effective chi2 drop fit ``f`` (adding ``name``) reaches at the screening points,
@@ -1108,13 +364,12 @@ class Selector:
             inside.append(lo <= par.nominal <= hi)
         return not all(inside)
 
-    # -- selection ----------------------------------------------------------
     def select(self, base: FitResult | None = None) -> FitResult:
-        st = self.st
+        """Forward selection from ``base`` (default: the model as given), then backward
+        pruning; returns the chosen model's fit (``history`` and ``evidence`` say why)."""
         cur = base or self.evaluate({}, "base model")
         self.history.append({"step": "start", "model": [], "chi2": cur.chi2, "bic": cur.bic})
-        rejected: set = set()
-        while len(cur.model) < st.max_terms:
+        while len(cur.model) < self.st.max_terms:
             if cur.model and self.residual_left is not None and not self.residual_left(cur.comparisons):
                 # what the terms so far leave is at the noise floor: a further screen (a grid per
                 # candidate) could only fit noise, and would cost most of a run's simulations
@@ -1122,134 +377,144 @@ class Selector:
                 self.history.append({"step": "stop", "model": list(cur.model), "chi2": cur.chi2,
                                      "bic": cur.bic, "reason": "no significant mismatch left"})
                 break
-            rows = self.screen(cur, rejected)
-            n_tests = max(len(rows), 1)
-            # the screen sees a coarse grid of a response that can be sharp (pin offset,
-            # clearance): any candidate that improves on it at all may be shortlisted; the
-            # fit must then pass the full likelihood-ratio test. ``shortlist`` bounds the
-            # fits that need simulations; post-simulation filters cost none, so every one
-            # whose screen passes half the test's threshold is fitted.
-            models_ok = [r for r in rows if self.p.library[r["candidate"]].kind == "model"
-                         and r["score"] > 0]
-            short = models_ok[:st.shortlist]
-            short += [r for r in rows if self.p.library[r["candidate"]].kind == "filter" and
-                      r["score"] / self.phi >
-                      0.5 * self.lr_threshold(self.p.library[r["candidate"]].n_params, n_tests)]
-            if not short:
-                self.progress("  no candidate's signature matches the remaining residual")
+            step = self._forward_step(cur)
+            if step is None:
                 break
-            fits = []
-            best_drop = 0.0        # effective chi2 drop of the best model fit at the screening points
-            for r in short:
-                name = r["candidate"]
-                cand = self.p.library[name]
-                if cand.kind == "model" and best_drop > 0 and \
-                        r["score"] / self.phi < st.fit_score_ratio * best_drop:
-                    self.progress(f"  not fitting {name}: screen score {r['score']:.1f} is under "
-                                  f"{st.fit_score_ratio:g} x the drop a fit already reached")
-                    self.history.append({"step": "skip", "candidate": name, "score": r["score"],
-                                         "best_drop": best_drop * self.phi})
-                    continue
-                self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
-                              f"(screen score {r['score']:.1f})")
-                rs = r["starts"]
-                # start from the bracket around the best screen point only: for a model
-                # candidate when the other fit points have not seen its grid (or no point has
-                # seen it on the current model); for a one-parameter filter always (its
-                # screen grid is fine)
-                unseen = r.get("method") == "superposed" or (
-                    r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))
-                if len(rs) > 3 and ((cand.kind == "model" and unseen) or
-                                    (cand.kind == "filter" and cand.n_params == 1)):
-                    i = min(max(rs.index(r["start"]), 1), len(rs) - 2)
-                    rs = rs[i - 1:i + 2]
-                starts = [{**cur.model, name: s} for s in rs]
-                if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
-                        and r.get("method") not in ("grid", "superposed"):
-                    # multiple starts over the whole range: slap responses are not smooth
-                    # in every parameter, and a local refit can stop at a side minimum
-                    par = cand.parameters[0]
-                    for u in np.linspace(0.0, 1.0, st.grid_starts + 2)[1:-1]:
-                        starts.append({**cur.model, name: {par.name: par.from_unit(u)}})
-                if cand.kind == "model" and cand.n_params == 1 and cand.parameters[0].nominal is not None:
-                    # "absent" is a point of the profile (the current model: no new simulation)
-                    starts.append({**cur.model, name: {cand.parameters[0].name: cand.parameters[0].nominal}})
-                f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
-                fits.append((f, name))
-                if cand.kind == "model":
-                    best_drop = max(best_drop, self._screen_drop(cur, f, name))
-                self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,
-                                     "bic": f.bic, "values": f.model})
-            # each fit against its own "absent" reference (same cycles); the largest
-            # effective BIC gain wins
-            scored = []
-            for f_, name_ in fits:
-                ref_ = self.absent(cur, name_)
-                drop_ = self.lr_drop(ref_, f_, name_)
-                k_ = self.p.library[name_].n_params
-                n_ = self.res(f_.comparisons, name_).size / self.phi_of(name_)
-                scored.append((-drop_ + k_ * math.log(max(n_, 2.0)), f_, name_, ref_, drop_))
-            pick = prefer_simpler([(t[0], self.p.library[t[2]].n_params) for t in scored], st.bic_tie)
-            tied = [(t[2], t[0] - scored[pick][0]) for i, t in enumerate(scored)
-                    if i != pick and t[0] <= min(u[0] for u in scored) + st.bic_tie]
-            if tied:
-                self.history.append({"step": "tie", "candidate": scored[pick][2],
-                                     "tied": [n for n, _ in tied], "delta_bic": [float(d) for _, d in tied]})
-            # the preferred fit first, then the others by effective BIC: the first that passes
-            # every test is added. Candidates are judged on their own features (a stochastic
-            # one on the scatter only), so the best BIC can belong to one that explains none
-            # of the located excess while another explains it (combustion COV 0.18, seed 11
-            # trial 9: contact stiffness by 1.9, explaining 0 %). The LR threshold is already
-            # Bonferroni over every candidate, so testing them in turn does not loosen it
-            order = [pick] + sorted((i for i in range(len(scored)) if i != pick), key=lambda i: scored[i][0])
-            # of what is still unexplained: the first term is judged against the whole
-            # located excess, a second one against what the first left (nothing left: 0)
-            remaining = self.excess_on_mask(cur.comparisons)
-            ok = False
-            for i in order:
-                d_bic, f, name, ref, drop = scored[i]
-                thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
-                explained_p = None
-                if drop < thr or d_bic >= -st.bic_margin:
-                    verdicts = (False, None, 0.0)
-                else:
-                    self.widen_ci(f, name)
-                    excludes = self._ci_excludes_nominal(f, name)
-                    explained = self.explained_share(ref, f, remaining)
-                    explained_p = self.pressure_explained(ref, f, cur)
-                    verdicts = (self.share_passes(explained, explained_p)
-                                and excludes, excludes, explained)
-                ok, excludes, explained = verdicts
-                rep = rep_thr = None
-                if ok:
-                    rep = self.replication_drop(ref, f, name)
-                    rep_thr = self.lr_threshold(self.p.library[name].n_params, 1)
-                    ok = rep is None or rep >= rep_thr
-                self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
-                                     "chi2": f.chi2, "bic": f.bic, "explained": explained,
-                                     **({} if explained_p is None else
-                                        {"explained_pressure": explained_p}),
-                                     "lr_drop": drop, "lr_threshold": thr, "candidate": name,
-                                     **({} if rep is None else {"replication_drop": rep,
-                                                                "replication_threshold": rep_thr})})
-                if ok:
-                    break
-                self.progress(f"  addition {name} does not pass (LR drop {drop:.1f} vs "
-                              f"{thr:.1f}, dBIC {d_bic:.1f}, explains {explained:.0%} "
-                              f"of the located excess"
-                              + ("" if explained_p is None else
-                                 f" and {explained_p:.0%} of the pressure mismatch")
-                              + f", CI95 excludes 'absent': {excludes}"
-                              + (f", on the next simulated cycles {rep:.1f} vs {rep_thr:.1f}"
-                                 if rep is not None else "") + ")")
-            if not ok:
+            cur = self.refit_under(*step)
+        return self._prune(cur)
+
+    def _forward_step(self, cur: FitResult) -> tuple[FitResult, str] | None:
+        """One forward step on ``cur``: screen, fit the shortlist, test the fits in order of
+        effective BIC; ``(fit, name)`` of the first that passes every test, else None."""
+        st = self.st
+        rows = self.screen(cur, set())
+        n_tests = max(len(rows), 1)
+        # the screen sees a coarse grid of a response that can be sharp (pin offset,
+        # clearance): any candidate that improves on it at all may be shortlisted; the
+        # fit must then pass the full likelihood-ratio test. ``shortlist`` bounds the
+        # fits that need simulations; post-simulation filters cost none, so every one
+        # whose screen passes half the test's threshold is fitted.
+        models_ok = [r for r in rows if self.p.library[r["candidate"]].kind == "model"
+                     and r["score"] > 0]
+        short = models_ok[:st.shortlist]
+        short += [r for r in rows if self.p.library[r["candidate"]].kind == "filter" and
+                  r["score"] / self.phi >
+                  0.5 * self.lr_threshold(self.p.library[r["candidate"]].n_params, n_tests)]
+        if not short:
+            self.progress("  no candidate's signature matches the remaining residual")
+            return None
+        fits = []
+        best_drop = 0.0        # effective chi2 drop of the best model fit at the screening points
+        for r in short:
+            name = r["candidate"]
+            cand = self.p.library[name]
+            if cand.kind == "model" and best_drop > 0 and \
+                    r["score"] / self.phi < st.fit_score_ratio * best_drop:
+                self.progress(f"  not fitting {name}: screen score {r['score']:.1f} is under "
+                              f"{st.fit_score_ratio:g} x the drop a fit already reached")
+                self.history.append({"step": "skip", "candidate": name, "score": r["score"],
+                                     "best_drop": best_drop * self.phi})
+                continue
+            self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
+                          f"(screen score {r['score']:.1f})")
+            rs = r["starts"]
+            # start from the bracket around the best screen point only: for a model
+            # candidate when the other fit points have not seen its grid (or no point has
+            # seen it on the current model); for a one-parameter filter always (its
+            # screen grid is fine)
+            unseen = r.get("method") == "superposed" or (
+                r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))
+            if len(rs) > 3 and ((cand.kind == "model" and unseen) or
+                                (cand.kind == "filter" and cand.n_params == 1)):
+                i = min(max(rs.index(r["start"]), 1), len(rs) - 2)
+                rs = rs[i - 1:i + 2]
+            starts = [{**cur.model, name: s} for s in rs]
+            if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
+                    and r.get("method") not in ("grid", "superposed"):
+                # multiple starts over the whole range: slap responses are not smooth
+                # in every parameter, and a local refit can stop at a side minimum
+                par = cand.parameters[0]
+                for u in np.linspace(0.0, 1.0, st.grid_starts + 2)[1:-1]:
+                    starts.append({**cur.model, name: {par.name: par.from_unit(u)}})
+            if cand.kind == "model" and cand.n_params == 1 and cand.parameters[0].nominal is not None:
+                # "absent" is a point of the profile (the current model: no new simulation)
+                starts.append({**cur.model, name: {cand.parameters[0].name: cand.parameters[0].nominal}})
+            f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
+            fits.append((f, name))
+            if cand.kind == "model":
+                best_drop = max(best_drop, self._screen_drop(cur, f, name))
+            self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,
+                                 "bic": f.bic, "values": f.model})
+        # each fit against its own "absent" reference (same cycles); the largest
+        # effective BIC gain wins
+        scored = []
+        for f_, name_ in fits:
+            ref_ = self.absent(cur, name_)
+            drop_ = self.lr_drop(ref_, f_, name_)
+            k_ = self.p.library[name_].n_params
+            n_ = self.res(f_.comparisons, name_).size / self.phi_of(name_)
+            scored.append((-drop_ + k_ * math.log(max(n_, 2.0)), f_, name_, ref_, drop_))
+        pick = prefer_simpler([(t[0], self.p.library[t[2]].n_params) for t in scored], st.bic_tie)
+        tied = [(t[2], t[0] - scored[pick][0]) for i, t in enumerate(scored)
+                if i != pick and t[0] <= min(u[0] for u in scored) + st.bic_tie]
+        if tied:
+            self.history.append({"step": "tie", "candidate": scored[pick][2],
+                                 "tied": [n for n, _ in tied], "delta_bic": [float(d) for _, d in tied]})
+        # the preferred fit first, then the others by effective BIC: the first that passes
+        # every test is added. Candidates are judged on their own features (a stochastic
+        # one on the scatter only), so the best BIC can belong to one that explains none
+        # of the located excess while another explains it (combustion COV 0.18, seed 11
+        # trial 9: contact stiffness by 1.9, explaining 0 %). The LR threshold is already
+        # Bonferroni over every candidate, so testing them in turn does not loosen it
+        order = [pick] + sorted((i for i in range(len(scored)) if i != pick), key=lambda i: scored[i][0])
+        # of what is still unexplained: the first term is judged against the whole
+        # located excess, a second one against what the first left (nothing left: 0)
+        remaining = self.excess_on_mask(cur.comparisons)
+        ok = False
+        for i in order:
+            d_bic, f, name, ref, drop = scored[i]
+            thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
+            explained_p = None
+            if drop < thr or d_bic >= -st.bic_margin:
+                verdicts = (False, None, 0.0)
+            else:
+                self.widen_ci(f, name)
+                excludes = self._ci_excludes_nominal(f, name)
+                explained = self.explained_share(ref, f, remaining)
+                explained_p = self.pressure_explained(ref, f, cur)
+                verdicts = (self.share_passes(explained, explained_p)
+                            and excludes, excludes, explained)
+            ok, excludes, explained = verdicts
+            rep = rep_thr = None
+            if ok:
+                rep = self.replication_drop(ref, f, name)
+                rep_thr = self.lr_threshold(self.p.library[name].n_params, 1)
+                ok = rep is None or rep >= rep_thr
+            self.history.append({"step": "add" if ok else "reject", "model": list(f.model),
+                                 "chi2": f.chi2, "bic": f.bic, "explained": explained,
+                                 **({} if explained_p is None else
+                                    {"explained_pressure": explained_p}),
+                                 "lr_drop": drop, "lr_threshold": thr, "candidate": name,
+                                 **({} if rep is None else {"replication_drop": rep,
+                                                            "replication_threshold": rep_thr})})
+            if ok:
                 break
-            if name != scored[pick][2]:
-                tied = []        # added as the first that passes, not by the tie
-            self.progress(f"  added {name}: LR drop {drop:.1f} (threshold {thr:.1f}), "
-                          + (f"{rep:.1f} on the next simulated cycles ({rep_thr:.1f}), " if rep is not None else "")
-                          + f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
-            f.evidence_step = {"delta_bic": d_bic, "explained": explained,
+            self.progress(f"  addition {name} does not pass (LR drop {drop:.1f} vs "
+                          f"{thr:.1f}, dBIC {d_bic:.1f}, explains {explained:.0%} "
+                          f"of the located excess"
+                          + ("" if explained_p is None else
+                             f" and {explained_p:.0%} of the pressure mismatch")
+                          + f", CI95 excludes 'absent': {excludes}"
+                          + (f", on the next simulated cycles {rep:.1f} vs {rep_thr:.1f}"
+                             if rep is not None else "") + ")")
+        if not ok:
+            return None
+        if name != scored[pick][2]:
+            tied = []        # added as the first that passes, not by the tie
+        self.progress(f"  added {name}: LR drop {drop:.1f} (threshold {thr:.1f}), "
+                      + (f"{rep:.1f} on the next simulated cycles ({rep_thr:.1f}), " if rep is not None else "")
+                      + f"BIC {cur.bic:.1f} -> {f.bic:.1f}")
+        self.evidence[name] = {"delta_bic": d_bic, "explained": explained,
                                **({} if explained_p is None else
                                   {"explained_pressure": explained_p}),
                                "tied_with": {n: float(d) for n, d in tied},
@@ -1258,14 +523,13 @@ class Selector:
                                                           "replication_threshold": rep_thr}),
                                "tests": n_tests, "chi2_inflation_phi": self.phi,
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
-            # a one-parameter refit holds the earlier terms fixed: keep their intervals
-            # (filters refitted on top of it keep the intervals of that refit)
-            f.ci95 = self._held_ci(cur, f, name)
-            cur = f
-            cur_evidence = getattr(self, "evidence", {})
-            cur_evidence[name] = f.evidence_step
-            self.evidence = cur_evidence
-            cur = self.refit_under(cur, name)
+        # a one-parameter refit holds the earlier terms fixed: keep their intervals
+        # (filters refitted on top of it keep the intervals of that refit)
+        f.ci95 = self._held_ci(cur, f, name)
+        return f, name
+
+    def _prune(self, cur: FitResult) -> FitResult:
+        """Backward pruning of ``cur``'s terms; returns what stays."""
         # backward pruning with warm starts: the rest refitted without the term, then the
         # forward step's test (same reference, features, phi and Bonferroni count) on it.
         # The rest is refitted even when it is the model the last term was added to: on a
@@ -1279,7 +543,7 @@ class Selector:
                 rest = {n: v for n, v in cur.model.items() if n != name}
                 f = self.fit(list(rest), self.refit_starts(rest), label=f"prune {name}")
                 drop = self.lr_drop(self.absent(f, name), cur, name)
-                n_tests = getattr(self, "evidence", {}).get(name, {}).get("tests", len(self.p.library))
+                n_tests = self.evidence.get(name, {}).get("tests", len(self.p.library))
                 thr = self.lr_threshold(self.p.library[name].n_params, n_tests)
                 self.history.append({"step": "prune-try", "model": list(rest), "chi2": f.chi2,
                                      "bic": f.bic, "candidate": name, "lr_drop": drop,
@@ -1304,7 +568,7 @@ class Selector:
                     self.progress(f"  pruned {name}: LR drop {drop:.1f} < {thr:.1f} once the rest "
                                   f"is refitted; BIC {cur.bic:.1f} -> {f.bic:.1f}")
                     self.history.append({"step": "prune", "candidate": name, "bic": f.bic})
-                    getattr(self, "evidence", {}).pop(name, None)
+                    self.evidence.pop(name, None)
                     cur = f
                     changed = True
                     break
