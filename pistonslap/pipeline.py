@@ -557,7 +557,7 @@ def train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: i
 def _detector_member(cfg: RunConfig, base, seed: int, variation, apts_aB, who: str) -> dict:
     """One MLP1 member: its variation draw (``seed``), GA selection and hidden-size table."""
     from .classifiers import DetectionMLP, build_seed_design
-    from .classifiers.diagnosis import excess_log_amplitudes
+    from .classifiers.normal_engine import excess_log_amplitudes
     from .signal import select_amplitude_features
     t = time.perf_counter()
     n_slap, n_norm, rel_std, modes = variation
@@ -580,7 +580,7 @@ def _detector_member(cfg: RunConfig, base, seed: int, variation, apts_aB, who: s
 def _train(cfg: RunConfig, train_rows, calib_rows, out_dir: Path, n_variations: int):
     from .classifiers import (PNN, DetectionEnsemble, DetectionMLP, DiagnosisPipeline, SeverityMLP,
                               envelope_rms, fitness, severity_from_clearance_ratio)
-    from .classifiers.diagnosis import excess_phases, normal_amplitudes, normal_baseline
+    from .classifiers.normal_engine import excess_phases, normal_amplitudes, normal_baseline
     from .signal import feature_variation_modes, feature_variation_std, select_phase_features
     timings = {}
     t = time.perf_counter()

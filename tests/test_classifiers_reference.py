@@ -8,7 +8,7 @@ from sklearn.base import clone
 
 from pistonslap.classifiers import (DiagnosisPipeline, ModelError, envelope_rms, reference_gain,
                                     severity_from_clearance_ratio)
-from pistonslap.classifiers.diagnosis import excess_phases, normal_baseline
+from pistonslap.classifiers.normal_engine import excess_phases, normal_baseline
 from pistonslap.classifiers.points import at_points, point_weights
 from pistonslap.classifiers.synthetic import make_cases, make_grid
 from pistonslap.signal import two_cycle_harmonics
@@ -186,7 +186,7 @@ def test_reference_gain_from_normal_recordings_of_another_engine(train):
 
 
 def test_amplitude_reference_reads_log_ratio_to_the_normal_engine(train, tmp_path):
-    from pistonslap.classifiers.diagnosis import excess_log_amplitudes, normal_amplitudes
+    from pistonslap.classifiers.normal_engine import excess_log_amplitudes, normal_amplitudes
 
     A = np.array([[2.0, 1.0], [4.0, 3.0], [1.0, 5.0]])
     pts, M = normal_amplitudes(A, [2000.0, 2000.4, 3000.0], [80.0, 80.0, 80.0])
