@@ -138,19 +138,37 @@ def trial_plan(i: int, seed: int, mixed: bool = False):
 
 def _jitter_tacho(rec, rng, jitter_s: float, offset_deg: float = 0.0):
     """Rebuild the tacho as 5 V pulses at the original edges plus Gaussian timing jitter,
-    the edges moved to crank angle ``offset_deg`` (negative: before TDC)."""
+    the edges moved to crank angle ``offset_deg`` (negative: before TDC).
+
+    The simulated tacho's first high sample is cylinder 1's TDC
+    (:func:`pistonslap.engine_model.simulate.tacho_signal`), which
+    :func:`~pistonslap.signal.tacho.tacho_pulses` times half a sample before it: the
+    TDCs are those times plus half a sample. Each edge is rebuilt as a two-sample
+    linear ramp through the trigger level at its time, so it is read back exactly.
+    (Until session 23 the edges were rebuilt as one-sample steps from the times read:
+    every benchmark recording's tacho then read about one sample before TDC, 0.35 /
+    0.47 / 0.70 deg at 1500 / 2000 / 3000 rpm, a nuisance the truth did not state.)
+    """
     from pistonslap.recording import Channel
     from pistonslap.signal.tacho import tacho_pulses
     ch = rec["tacho"]
-    t = tacho_pulses(ch.data, ch.fs)
+    t = tacho_pulses(ch.data, ch.fs) + 0.5 / ch.fs
     t = t + rng.normal(0.0, jitter_s, t.size) + offset_deg / (6.0 * rec.speed_rpm)
-    n = ch.data.size
+    rec.channels["tacho"] = Channel(tacho_ramps(t, ch.fs, ch.data.size), ch.fs, ch.unit, ch.quantity,
+                                    ch.cylinder, ch.location)
+
+
+def tacho_ramps(edges_s, fs: float, n: int, high_v: float = 5.0, width_s: float = 0.0005) -> np.ndarray:
+    """A pulse train of ``n`` samples at ``fs`` whose leading edges cross ``high_v / 2`` at
+    ``edges_s`` (s): each edge a linear ramp over two samples, so linear interpolation
+    between samples (:func:`~pistonslap.signal.tacho.tacho_pulses`) reads it exactly."""
+    j = np.arange(n, dtype=float)
     x = np.zeros(n)
-    width = int(0.0005 * ch.fs) + 1
-    for ti in t:
-        k = int(round(ti * ch.fs))
-        x[max(k, 0):min(k + width, n)] = 5.0
-    rec.channels["tacho"] = Channel(x, ch.fs, ch.unit, ch.quantity, ch.cylinder, ch.location)
+    for e in np.asarray(edges_s, float) * fs:
+        up = np.clip(0.5 + (j - e) / 2.0, 0.0, 1.0)
+        down = np.clip(0.5 - (j - e - width_s * fs) / 2.0, 0.0, 1.0)
+        x = np.maximum(x, high_v * np.minimum(up, down))
+    return x
 
 
 def _crank_to_time(rec):

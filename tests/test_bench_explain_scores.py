@@ -105,3 +105,22 @@ def test_mixed_trials_draw_a_slap_effect_and_a_tacho_edge():
         assert kind == "mixed" and name in B.MIXED_EFFECTS
         assert 1.5 <= abs(values["tacho_offset_deg"]) <= 4.0
     assert B.trial_plan(0, 31, mixed=True)[2] == B.trial_plan(0, 31, mixed=True)[2]
+
+
+def test_the_rebuilt_tacho_edge_reads_at_the_stated_crank_angle():
+    """A benchmark recording's tacho edge is where its truth says: TDC plus the stated
+    offset (it used to read about one sample early, an unstated nuisance)."""
+    import numpy as np
+    from pistonslap.engine_model.simulate import tacho_signal
+    from pistonslap.recording import Channel, Recording
+    from pistonslap.signal.tacho import tacho_pulses
+    fs, rpm = 25600.0, 3000.0
+    n = 4 * 512                               # four revolutions, TDCs on samples 0, 512, ...
+    crank = np.arange(n) * rpm * 6.0 / fs
+    tacho = Channel(tacho_signal(crank), fs, "V", "tacho")
+    tdc = np.array([512, 1024, 1536]) / fs    # the first pulse is high at sample 0: no edge
+    for offset in (-2.5, 0.0, 3.1):
+        r = Recording(rpm, 80.0, "toyota_3sfe", "simulation", {"tacho": tacho})
+        B._jitter_tacho(r, np.random.default_rng(0), 0.0, offset)
+        read = tacho_pulses(r["tacho"].data, fs)
+        assert read == pytest.approx(tdc + offset / (6.0 * rpm), abs=1e-9)

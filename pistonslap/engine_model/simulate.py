@@ -32,7 +32,14 @@ def default_step_s(fs: float) -> float:
 
 
 def tacho_signal(crank_deg) -> np.ndarray:
-    """V, once-per-revolution pulse train: high for TACHO_WIDTH_DEG after each cylinder-1 TDC (0, 360 deg)."""
+    """V, once-per-revolution pulse train: high for TACHO_WIDTH_DEG after each cylinder-1 TDC (0, 360 deg).
+
+    The first high sample of each pulse is the TDC (the simulated TDCs fall on samples), an
+    ideal one-sample step, which :func:`pistonslap.signal.tacho.tacho_pulses` times half a
+    sample earlier (0.23 deg at 2000 rpm and 25.6 kHz) - the unbiased reading of a step
+    whose edge could lie anywhere in the sample before it. explain's own model runs are put on
+    crank angle from their exact ``crank_angle`` channel instead.
+    """
     return np.where(np.mod(np.asarray(crank_deg, dtype=float), 360.0) < TACHO_WIDTH_DEG, TACHO_HIGH_V, 0.0)
 
 
