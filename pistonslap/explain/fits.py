@@ -25,6 +25,8 @@ __all__ = ["FitResult", "FitSteps"]
 
 @dataclass
 class FitResult:
+    """A model evaluated (or fitted) at the fit points: its terms' values, chi2 and the
+    comparisons it came from, with what the report and the tests need."""
     model: dict                  #: {candidate: {param: value}}
     chi2: float
     n: int
