@@ -259,7 +259,9 @@ def _tacho_probe(x: np.ndarray, fs: float, speed_rpm: float, ch: MeasurementChai
     if x[0] > 0.5 * (x.max() + x.min()) and x.max() > x.min():
         times = np.concatenate([[0.0], times])   # the record starts on a pulse (at TDC)
     jit = rng.normal(0.0, ch.tacho_jitter_s, times.size) if ch.tacho_jitter_s > 0 else np.zeros(times.size)
-    # the simulated edge marks TDC; centre the tooth's bump on it
+    # centre the tooth's bump on the simulated edge as read: half a sample before TDC (an ideal
+    # step, simulate.tacho_signal), so the rig's edge reads 2.03 deg + half a sample early;
+    # kept so, as every rig recording and figure was made with it
     sigma = (ch.tacho_pulse_deg / 360.0) * 60.0 / speed_rpm / 4.0
     probe = np.zeros(n)
     for tk in times + jit:
