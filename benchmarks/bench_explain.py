@@ -162,12 +162,14 @@ def tacho_ramps(edges_s, fs: float, n: int, high_v: float = 5.0, width_s: float 
     """A pulse train of ``n`` samples at ``fs`` whose leading edges cross ``high_v / 2`` at
     ``edges_s`` (s): each edge a linear ramp over two samples, so linear interpolation
     between samples (:func:`~pistonslap.signal.tacho.tacho_pulses`) reads it exactly."""
-    j = np.arange(n, dtype=float)
     x = np.zeros(n)
+    w = width_s * fs
     for e in np.asarray(edges_s, float) * fs:
+        lo, hi = max(int(np.floor(e)) - 1, 0), min(int(np.ceil(e + w)) + 2, n)
+        j = np.arange(lo, hi, dtype=float)        # the pulse's own samples only
         up = np.clip(0.5 + (j - e) / 2.0, 0.0, 1.0)
-        down = np.clip(0.5 - (j - e - width_s * fs) / 2.0, 0.0, 1.0)
-        x = np.maximum(x, high_v * np.minimum(up, down))
+        down = np.clip(0.5 - (j - e - w) / 2.0, 0.0, 1.0)
+        x[lo:hi] = np.maximum(x[lo:hi], high_v * np.minimum(up, down))
     return x
 
 

@@ -92,8 +92,6 @@ def _jsonable(v):
     return v
 
 
-
-
 class DiagnosisPipeline(BaseEstimator):
     """Detect, then locate, then rate piston slap from envelope harmonics.
 
