@@ -243,7 +243,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
             params = {p.name: {"value": float(vals[p.name]), "unit": p.unit,
                                "ci95": [float(x) for x in ci.get(p.name, [vals[p.name]] * 2)]}
                       for p in cand.parameters}
-            ev = dict(getattr(selector, "evidence", {}).get(name, {}))
+            ev = dict(selector.evidence.get(name, {}))
             ev = {k: (dict(v) if isinstance(v, dict) else float(v)) for k, v in ev.items()}
             prof = final.profile
             # the profile is the last one-parameter fit's: the last term's, or a term
