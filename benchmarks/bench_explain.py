@@ -470,6 +470,7 @@ def run_trial(i, args, out: Path):
                                                             shortlist=args.shortlist,
                                                             pressure_share=not getattr(
                                                                 args, "no_pressure_share", False),
+                                                            inflation=getattr(args, "inflation", "all"),
                                                             **({} if args.screen_grid is None else
                                                                {"screen_grid": args.screen_grid})),
                                   workers=args.workers,
@@ -622,6 +623,9 @@ def main(argv=None):
                     help="two effects per trial: a piston/film effect and a tacho edge off TDC")
     ap.add_argument("--no-pressure-share", action="store_true",
                     help="judge every term on the located excess only (SelectorSettings.pressure_share)")
+    ap.add_argument("--inflation", choices=("all", "cells"), default="all",
+                    help="which features the cells' correlation inflation divides "
+                         "(SelectorSettings.inflation)")
     ap.add_argument("--cache", default=None, help="simulation cache folder (default OUT/sim_cache)")
     ap.add_argument("--coarse-block", action="store_true",
                     help="use a coarse block (first-order mesh, 6 kHz reduction) written to OUT")

@@ -774,3 +774,51 @@ def test_a_model_term_is_not_refitted_under_another_model_term_or_when_it_would_
     out = sel.refit_under(cur, "tone")
     assert out is cur
     assert [h["kept"] for h in sel.history if h["step"] == "refit-under"] == [False]
+
+
+class _KnobPressureProblem(_AnalyticProblem):
+    """The analytic cells plus a pressure feature that moves with the knob too."""
+
+    def __init__(self, *a, p_amp=1.5, **kw):
+        super().__init__(*a, **kw)
+        self.p_amp = p_amp
+
+    def _comp(self, model):
+        c = super()._comp(model)
+        x = model.get("knob", {}).get("k", 0.0)
+        c.pressure_z = np.array([self.p_amp * (x - self.x_true)])
+        return c
+
+
+@pytest.mark.parametrize("mode", ["all", "cells"])
+def test_the_cells_inflation_divides_the_cells_and_under_cells_only_them(mode):
+    prob = _KnobPressureProblem(x_true=4.0, amp=0.2)
+    sel = Selector(prob, [0], SelectorSettings(inflation=mode))
+    phi = sel.set_phi([_AnalyticProblem(4.0, 0.2)._comp({})])    # smooth cells: phi > 3
+    assert phi > 3.0 and sel.cell_phi == phi
+    f0, f1 = sel.evaluate({"knob": {"k": 0.0}}), sel.evaluate({"knob": {"k": 4.0}})
+    cells = float(np.sum((0.2 * 4.0 * prob.shape) ** 2))
+    pressure = (1.5 * 4.0) ** 2
+    want = (cells + pressure) / phi if mode == "all" else cells / phi + pressure
+    assert sel.lr_drop(f0, f1, "knob") == pytest.approx(want, rel=1e-9)
+    n_cells = prob.shape.size
+    assert f0.n / f0.phi == pytest.approx((n_cells + 1) / phi if mode == "all" else n_cells / phi + 1)
+
+
+def test_on_cells_alone_both_inflation_modes_give_the_same_fit_bic_and_ci():
+    out = {}
+    for mode in ("all", "cells"):
+        prob = _AnalyticProblem(x_true=4.0, amp=0.2, noise=0.01)
+        sel = Selector(prob, [0], SelectorSettings(refine_1d=4, inflation=mode))
+        sel.set_phi([prob._comp({"knob": {"k": 0.0}})])
+        f = sel.fit(["knob"], [{"knob": {"k": v}} for v in np.linspace(0, 10, 9)])
+        out[mode] = (f.model["knob"]["k"], f.bic, f.ci95["knob"]["k"])
+    assert out["cells"][0] == pytest.approx(out["all"][0], rel=1e-9)
+    assert out["cells"][1] == pytest.approx(out["all"][1], rel=1e-9)
+    assert out["cells"][2] == pytest.approx(out["all"][2], rel=1e-6)
+
+
+def test_an_unknown_inflation_mode_is_refused_by_name():
+    from pistonslap.config import ConfigError
+    with pytest.raises(ConfigError, match="inflation"):
+        SelectorSettings(inflation="pressure")

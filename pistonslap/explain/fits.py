@@ -84,7 +84,33 @@ class FitSteps:
         """
         if name is not None and self.features_of(name) == "scatter":
             return np.concatenate([c.scatter_vector() for c in comps])
-        return self.p.residual(comps)
+        return self.wres(comps)
+
+    def _weights(self, comps) -> np.ndarray | None:
+        """Per-feature weights of the full residual (None: all 1): with ``inflation="cells"``
+        the crank-window x band cells get ``1/sqrt(cell_phi)``, every other feature 1."""
+        w = getattr(self, "cell_weight", 1.0)
+        if w == 1.0:
+            return None
+        out = []
+        for c in comps:
+            v = np.ones(c.residual_vector().size)
+            v[:np.size(c.z)] = w          # the cells come first (locate._residual_vector)
+            out.append(v)
+        return np.concatenate(out)
+
+    def wres(self, comps) -> np.ndarray:
+        """The full residual of ``comps`` as the selector weighs it (:meth:`_weights`)."""
+        r = self.p.residual(comps)
+        w = self._weights(comps)
+        return r if w is None else r * w
+
+    def n_eff(self, comps, name: str | None = None) -> float:
+        """Number of features of :meth:`res` (``name``'s), each counted by its squared weight."""
+        if name is not None and self.features_of(name) == "scatter":
+            return self.res(comps, name).size
+        w = self._weights(comps)
+        return self.p.residual(comps).size if w is None else float(np.sum(w * w))
 
     def phi_of(self, name: str | None) -> float:
         # the few scatter features (one per band) are treated as independent
@@ -106,9 +132,9 @@ class FitSteps:
         return np.array([p.to_unit(model[n][p.name]) for n, p in self._params(names)])
 
     def _result(self, model, comps, jac=None, nfev=0) -> FitResult:
-        r = self.p.residual(comps)
+        r = self.wres(comps)
         k = sum(self.p.library[n].n_params for n in model) + 1
-        return FitResult(model=model, chi2=float(r @ r), n=r.size, k=k, comparisons=comps,
+        return FitResult(model=model, chi2=float(r @ r), n=self.n_eff(comps), k=k, comparisons=comps,
                          jac=jac, nfev=nfev, phi=self.phi)
 
     def evaluate(self, model: dict, label="") -> FitResult:
@@ -149,7 +175,7 @@ class FitSteps:
             if not names:
                 out.append((m, c, None))
                 continue
-            r = self.p.residual(c)
+            r = self.wres(c)
             f = self._fit_ls(names, self._u_from_model(names, m), m, False, f"{label} (filters refitted)")
             out.append((f.model, f.comparisons, f) if f.chi2 < float(r @ r) else (m, c, None))
         return out
@@ -176,7 +202,7 @@ class FitSteps:
         # multiple starts: evaluate them together, refine the best
         res0 = self.p.compare([self._model_from_u(names, m, u) for m, u in zip(start_models, starts)],
                               self.ops, label + " starts")
-        chis = [float(np.sum(self.p.residual(c) ** 2)) for c in res0]
+        chis = [float(np.sum(self.wres(c) ** 2)) for c in res0]
         i0 = int(np.argmin(chis))
         has_model = any(self.p.library[n].kind == "model" for n in names)
         # filters only (no simulation): least squares from every start; else from the best
@@ -200,7 +226,7 @@ class FitSteps:
                 comps = self.p.compare([self._model_from_u(names, template, x) for x in todo],
                                        self.ops, label)
                 for x, c in zip(todo, comps):
-                    cache[x.tobytes()] = self.p.residual(c)
+                    cache[x.tobytes()] = self.wres(c)
             return [cache[x.tobytes()] for x in xs]
 
         def fun(x):
@@ -320,7 +346,7 @@ class FitSteps:
         phi_keep = self.phi
         self.phi = self.phi_of(name)
         try:
-            masked = FitResult(model=model, chi2=chi2, n=r.size, k=out.k, comparisons=comps,
+            masked = FitResult(model=model, chi2=chi2, n=self.n_eff(comps, name), k=out.k, comparisons=comps,
                                phi=self.phi)
             lo, hi = self._profile_ci(us, pts, ub, masked)
         finally:

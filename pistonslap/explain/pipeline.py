@@ -302,7 +302,7 @@ def explain(engine, recordings, out_dir=None, settings: ExplainSettings | None =
                   "selection": {"history": _jsonable(selector.history),
                                 "screens": _jsonable(selector.screens),
                                 "bic_before": base_fit.bic, "bic_after": final.bic,
-                                "chi2_inflation_phi": selector.phi,
+                                "chi2_inflation_phi": selector.cell_phi,
                                 "calibration": _jsonable(problem.calibration),
                                 "n_features": final.n},
                   "library": [{"physics": c.name, "kind": c.kind, "signature": c.signature,

@@ -180,7 +180,7 @@ class ScreenSteps:
             self.screen_seconds += time.perf_counter() - t0
 
     def _screen(self, current: FitResult, exclude: set) -> list[dict]:
-        r0 = r0_all = self.p.residual(current.comparisons)
+        r0 = r0_all = self.wres(current.comparisons)
         chi0 = chi0_all = float(r0 @ r0)
         rows = []
         probes_models, probe_meta = [], []
@@ -192,7 +192,7 @@ class ScreenSteps:
                 grid = self._filter_grid(cand, current.model)
                 models = [{**current.model, name: g} for g in grid]
                 comps = self.p.compare(models, self.ops, f"screen {name}")
-                chis = [float(np.sum(self.p.residual(c) ** 2)) for c in comps]
+                chis = [float(np.sum(self.wres(c) ** 2)) for c in comps]
                 # the starts are distinct on the coarse grid; refining moves each to the best
                 # point of its own local grid (so they stay apart)
                 seeds = _distinct_best(grid, chis, self.st.filter_starts)
@@ -202,7 +202,7 @@ class ScreenSteps:
                     lcomps = self.p.compare([{**current.model, name: g} for _, g in local], self.ops,
                                             f"screen {name} (refined)")
                     for (k, g), c in zip(local, lcomps):
-                        c2 = float(np.sum(self.p.residual(c) ** 2))
+                        c2 = float(np.sum(self.wres(c) ** 2))
                         if c2 < starts[k][0]:
                             starts[k] = (c2, g)
                 best_chi, best = min(starts, key=lambda t: t[0])
@@ -261,12 +261,12 @@ class ScreenSteps:
             comps = self.p.compare(probes_models, self.ops, "sensitivities")
             best: dict = {}
             for (name, par, base, u0, u1), c in zip(probe_meta, comps):
-                r1 = self.p.residual(c)
+                r1 = self.wres(c)
                 r0 = r0_all
                 if self.p.cycles_for({name: base}) != self.p.cycles_for({}):
                     # a candidate simulated over more cycles is compared with the current
                     # model over as many (else averaging alone would look like a signature)
-                    r0 = self.p.residual(self.absent(current, name).comparisons)
+                    r0 = self.wres(self.absent(current, name).comparisons)
                 chi0 = float(r0 @ r0)
                 s = r1 - r0                       # secant signature of this probe
                 ss = float(s @ s)

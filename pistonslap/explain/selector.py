@@ -167,6 +167,14 @@ class SelectorSettings:
     #: keeps the share of the cells it took from it (a pin offset 0.8 mm with an edge -3.75 deg
     #: read 0.88 mm and -4.05 deg)
     refit_under_filters: bool = True
+    #: which features the cells' correlation inflation ``phi`` (:meth:`Selector.set_phi`)
+    #: applies to: "all" (every chi2 divided by it, the pressure and scatter features too)
+    #: or "cells" (the crank-window x band cells weighted by ``1/sqrt(phi)``, the few
+    #: pressure and scatter features at 1: they are not neighbouring cells). Under "all" a
+    #: 3 deg tacho edge whose pressure-peak angle reads z -3.1 at each of two points adds
+    #: ~19 to chi2 but counts ~5.6 at phi 3.4, under the test's ~11 (mixed benchmark seed 59,
+    #: trial 6). Not yet measured over the benchmark; "all" stays the default
+    inflation: str = "all"
 
     def __post_init__(self):
         from ..config import ConfigError
@@ -174,6 +182,8 @@ class SelectorSettings:
             raise ConfigError("rescreen", self.rescreen, "'superpose' or 'simulate'")
         if self.replicate not in ("one_fit_point", "always", "never"):
             raise ConfigError("replicate", self.replicate, "'one_fit_point', 'always' or 'never'")
+        if self.inflation not in ("all", "cells"):
+            raise ConfigError("inflation", self.inflation, "'all' or 'cells'")
         if not (isinstance(self.bic_tie, (int, float)) and self.bic_tie >= 0):
             raise ConfigError("bic_tie", self.bic_tie, "a number >= 0")
 
@@ -205,7 +215,11 @@ class Selector(ScreenSteps, FitSteps):
         self.fit_seconds = 0.0
         self.screen_seconds = 0.0
         #: chi2 inflation from correlated cells, set from the model as given (:meth:`set_phi`)
+        self.cell_phi = 1.0
+        #: what every chi2 is divided by: ``cell_phi`` (``inflation="all"``) or 1 (``"cells"``)
         self.phi = 1.0
+        #: weight of the cells in the residual: 1 or ``1/sqrt(cell_phi)`` (``"cells"``)
+        self.cell_weight = 1.0
         #: ``residual_left(comparisons) -> bool``: is a significant mismatch left at the fit
         #: points? When given, no further forward step is screened once it says no
         self.residual_left: Callable | None = None
@@ -230,8 +244,13 @@ class Selector(ScreenSteps, FitSteps):
             num += float(np.sum(z * np.roll(z, 1, axis=1)))
             den += float(np.sum(z * z))
         rho = min(max(num / den if den > 0 else 0.0, 0.0), 0.8)
-        self.phi = (1.0 + rho) / (1.0 - rho)
-        return self.phi
+        self.cell_phi = (1.0 + rho) / (1.0 - rho)
+        if self.st.inflation == "cells":
+            # the cells' own weight carries their inflation; every other feature counts 1
+            self.phi, self.cell_weight = 1.0, 1.0 / math.sqrt(self.cell_phi)
+        else:
+            self.phi, self.cell_weight = self.cell_phi, 1.0
+        return self.cell_phi
 
     def lr_drop(self, without: FitResult, with_: FitResult, name: str) -> float:
         """Chi-square drop (effective units) that candidate ``name`` gives.
@@ -452,7 +471,7 @@ class Selector(ScreenSteps, FitSteps):
             ref_ = self.absent(cur, name_)
             drop_ = self.lr_drop(ref_, f_, name_)
             k_ = self.p.library[name_].n_params
-            n_ = self.res(f_.comparisons, name_).size / self.phi_of(name_)
+            n_ = self.n_eff(f_.comparisons, name_) / self.phi_of(name_)
             scored.append((-drop_ + k_ * math.log(max(n_, 2.0)), f_, name_, ref_, drop_))
         pick = prefer_simpler([(t[0], self.p.library[t[2]].n_params) for t in scored], st.bic_tie)
         tied = [(t[2], t[0] - scored[pick][0]) for i, t in enumerate(scored)
@@ -521,7 +540,7 @@ class Selector(ScreenSteps, FitSteps):
                                "lr_chi2_drop": drop, "lr_threshold": thr,
                                **({} if rep is None else {"replication_lr_drop": rep,
                                                           "replication_threshold": rep_thr}),
-                               "tests": n_tests, "chi2_inflation_phi": self.phi,
+                               "tests": n_tests, "chi2_inflation_phi": self.cell_phi,
                                "screen_score": next(r["score"] for r in short if r["candidate"] == name)}
         # a one-parameter refit holds the earlier terms fixed: keep their intervals
         # (filters refitted on top of it keep the intervals of that refit)
