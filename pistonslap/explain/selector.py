@@ -133,6 +133,12 @@ class SelectorSettings:
     #: is at least this share of the chi-square drop the best fit so far reaches at the
     #: screening points (a fit costs simulations at every fit point; 0: fit them all)
     fit_score_ratio: float = 0.5
+    #: when no fit of a forward step passes its tests, the candidates ``fit_score_ratio``
+    #: skipped are fitted and tested after all: they were skipped as unable to beat a fit
+    #: that has then failed (benchmark seed 7 trial 17: a combustion COV of 0.134, screen
+    #: score 73.5, skipped beside a film stiffness of 149 that failed its replication;
+    #: the truth model passes the test, LR drop 15.0 against 11.0). False: not fitted
+    fit_skipped: bool = True
     #: how a forward step after the first screens a one-parameter model candidate:
     #: "superpose" adds the residual changes its grid made in the first screen to the
     #: current residual (no simulation; the fit then simulates); "simulate" runs the grid
@@ -422,48 +428,71 @@ class Selector(ScreenSteps, FitSteps):
         if not short:
             self.progress("  no candidate's signature matches the remaining residual")
             return None
-        fits = []
+        fits, skipped = [], []
         best_drop = 0.0        # effective chi2 drop of the best model fit at the screening points
         for r in short:
             name = r["candidate"]
-            cand = self.p.library[name]
-            if cand.kind == "model" and best_drop > 0 and \
+            if self.p.library[name].kind == "model" and best_drop > 0 and \
                     r["score"] / self.phi < st.fit_score_ratio * best_drop:
                 self.progress(f"  not fitting {name}: screen score {r['score']:.1f} is under "
                               f"{st.fit_score_ratio:g} x the drop a fit already reached")
                 self.history.append({"step": "skip", "candidate": name, "score": r["score"],
                                      "best_drop": best_drop * self.phi})
+                skipped.append(r)
                 continue
-            self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
-                          f"(screen score {r['score']:.1f})")
-            rs = r["starts"]
-            # start from the bracket around the best screen point only: for a model
-            # candidate when the other fit points have not seen its grid (or no point has
-            # seen it on the current model); for a one-parameter filter always (its
-            # screen grid is fine)
-            unseen = r.get("method") == "superposed" or (
-                r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))
-            if len(rs) > 3 and ((cand.kind == "model" and unseen) or
-                                (cand.kind == "filter" and cand.n_params == 1)):
-                i = min(max(rs.index(r["start"]), 1), len(rs) - 2)
-                rs = rs[i - 1:i + 2]
-            starts = [{**cur.model, name: s} for s in rs]
-            if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
-                    and r.get("method") not in ("grid", "superposed"):
-                # multiple starts over the whole range: slap responses are not smooth
-                # in every parameter, and a local refit can stop at a side minimum
-                par = cand.parameters[0]
-                for u in np.linspace(0.0, 1.0, st.grid_starts + 2)[1:-1]:
-                    starts.append({**cur.model, name: {par.name: par.from_unit(u)}})
-            if cand.kind == "model" and cand.n_params == 1 and cand.parameters[0].nominal is not None:
-                # "absent" is a point of the profile (the current model: no new simulation)
-                starts.append({**cur.model, name: {cand.parameters[0].name: cand.parameters[0].nominal}})
-            f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
+            f = self._fit_candidate(cur, r)
             fits.append((f, name))
-            if cand.kind == "model":
+            if self.p.library[name].kind == "model":
                 best_drop = max(best_drop, self._screen_drop(cur, f, name))
-            self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,
-                                 "bic": f.bic, "values": f.model})
+        passed = self._test_fits(cur, fits, short, n_tests)
+        if passed is None and skipped and st.fit_skipped:
+            # they were skipped as unable to beat a fit that has now failed its tests
+            self.progress("  no fit passes: fitting the candidates skipped for their screen score")
+            self.history.append({"step": "fit-skipped", "candidates": [r["candidate"] for r in skipped]})
+            passed = self._test_fits(cur, [(self._fit_candidate(cur, r), r["candidate"]) for r in skipped],
+                                     short, n_tests)
+        return passed
+
+    def _fit_candidate(self, cur: FitResult, r: dict) -> FitResult:
+        """The fit of ``cur`` + screen row ``r``'s candidate from the screen's starts."""
+        st, name = self.st, r["candidate"]
+        cand = self.p.library[name]
+        self.progress(f"  fitting {' + '.join(list(cur.model) + [name])} "
+                      f"(screen score {r['score']:.1f})")
+        rs = r["starts"]
+        # start from the bracket around the best screen point only: for a model
+        # candidate when the other fit points have not seen its grid (or no point has
+        # seen it on the current model); for a one-parameter filter always (its
+        # screen grid is fine)
+        unseen = r.get("method") == "superposed" or (
+            r.get("method") == "grid" and list(self.screen_ops) != list(self.ops))
+        if len(rs) > 3 and ((cand.kind == "model" and unseen) or
+                            (cand.kind == "filter" and cand.n_params == 1)):
+            i = min(max(rs.index(r["start"]), 1), len(rs) - 2)
+            rs = rs[i - 1:i + 2]
+        starts = [{**cur.model, name: s} for s in rs]
+        if cand.kind == "model" and cand.n_params == 1 and st.grid_starts > 1 \
+                and r.get("method") not in ("grid", "superposed"):
+            # multiple starts over the whole range: slap responses are not smooth
+            # in every parameter, and a local refit can stop at a side minimum
+            par = cand.parameters[0]
+            for u in np.linspace(0.0, 1.0, st.grid_starts + 2)[1:-1]:
+                starts.append({**cur.model, name: {par.name: par.from_unit(u)}})
+        if cand.kind == "model" and cand.n_params == 1 and cand.parameters[0].nominal is not None:
+            # "absent" is a point of the profile (the current model: no new simulation)
+            starts.append({**cur.model, name: {cand.parameters[0].name: cand.parameters[0].nominal}})
+        f = self.fit(list(cur.model) + [name], starts, label=f"fit {name}")
+        self.history.append({"step": "try", "model": list(f.model), "chi2": f.chi2,
+                             "bic": f.bic, "values": f.model})
+        return f
+
+    def _test_fits(self, cur: FitResult, fits: list, short: list,
+                   n_tests: int) -> tuple[FitResult, str] | None:
+        """Test ``fits`` = [(fit, name), ...] of one forward step in order of effective BIC;
+        ``(fit, name)`` of the first that passes every test (its evidence kept), else None."""
+        st = self.st
+        if not fits:
+            return None
         # each fit against its own "absent" reference (same cycles); the largest
         # effective BIC gain wins
         scored = []
