@@ -822,3 +822,31 @@ def test_an_unknown_inflation_mode_is_refused_by_name():
     from pistonslap.config import ConfigError
     with pytest.raises(ConfigError, match="inflation"):
         SelectorSettings(inflation="pressure")
+
+
+class _ChanceKnobProblem(_TwoKnobProblem):
+    """The knob's match is a chance feature of the first block of cycles: on the next block
+    the recording shows none of it (so the knob fails its replication); the dial's is real."""
+
+    def compare_next(self, models, ops, label=""):
+        out = []
+        for m in models:
+            c = self._comp({**m, "knob": {"k": self.x_true}})
+            out.append([c for _ in ops])
+        return out
+
+
+@pytest.mark.parametrize("fit_skipped", [True, False])
+def test_a_candidate_skipped_beside_a_fit_that_then_fails_is_fitted_after_all(fit_skipped):
+    prob = _ChanceKnobProblem(k_true=4.0, d_true=4.0, a=0.3, b=0.1)
+    sel = Selector(prob, [0], SelectorSettings(max_terms=1, min_explained=0.0, refine_1d=4,
+                                               fit_skipped=fit_skipped))
+    res = sel.select()
+    steps = [(h["step"], h.get("candidate")) for h in sel.history]
+    assert ("skip", "dial") in steps and ("reject", "knob") in steps
+    if fit_skipped:
+        assert list(res.model) == ["dial"]
+        assert res.model["dial"]["d"] == pytest.approx(4.0, abs=0.3)
+        assert steps.index(("reject", "knob")) < steps.index(("add", "dial"))
+    else:
+        assert res.model == {}
