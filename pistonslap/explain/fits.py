@@ -69,7 +69,8 @@ class _ProfileState:
 
 class FitSteps:
     """Evaluating and fitting models on the selector's problem (mixed into
-    :class:`~.selector.Selector`; uses its ``p``, ``st``, ``ops``, ``phi``, ``progress``)."""
+    :class:`~.selector.Selector`; uses its ``p``, ``st``, ``ops``, ``phi``, ``cell_weight``,
+    ``progress``)."""
 
     def features_of(self, name: str) -> str:
         """Which residual features carry candidate ``name``'s signature ("all" or "scatter")."""
@@ -86,31 +87,29 @@ class FitSteps:
             return np.concatenate([c.scatter_vector() for c in comps])
         return self.wres(comps)
 
-    def _weights(self, comps) -> np.ndarray | None:
-        """Per-feature weights of the full residual (None: all 1): with ``inflation="cells"``
-        the crank-window x band cells get ``1/sqrt(cell_phi)``, every other feature 1."""
-        w = getattr(self, "cell_weight", 1.0)
-        if w == 1.0:
-            return None
-        out = []
-        for c in comps:
-            v = np.ones(c.residual_vector().size)
-            v[:np.size(c.z)] = w          # the cells come first (locate._residual_vector)
-            out.append(v)
-        return np.concatenate(out)
-
     def wres(self, comps) -> np.ndarray:
-        """The full residual of ``comps`` as the selector weighs it (:meth:`_weights`)."""
-        r = self.p.residual(comps)
-        w = self._weights(comps)
-        return r if w is None else r * w
+        """The full residual of ``comps`` as the selector weighs it: with
+        ``inflation="cells"`` the crank-window x band cells (first in each comparison's
+        vector, :func:`.locate._residual_vector`) times ``cell_weight``, the rest as they are."""
+        w = self.cell_weight
+        if w == 1.0:
+            return self.p.residual(comps)
+        parts = []
+        for c in comps:
+            r = np.array(c.residual_vector(), dtype=float)
+            r[:np.size(c.z)] *= w
+            parts.append(r)
+        return np.concatenate(parts)
 
-    def n_eff(self, comps, name: str | None = None) -> float:
+    def n_eff(self, comps, name: str | None = None):
         """Number of features of :meth:`res` (``name``'s), each counted by its squared weight."""
         if name is not None and self.features_of(name) == "scatter":
             return self.res(comps, name).size
-        w = self._weights(comps)
-        return self.p.residual(comps).size if w is None else float(np.sum(w * w))
+        n = self.p.residual(comps).size
+        if self.cell_weight == 1.0:
+            return n
+        cells = sum(np.size(c.z) for c in comps)
+        return float(n - cells + cells * self.cell_weight ** 2)
 
     def phi_of(self, name: str | None) -> float:
         # the few scatter features (one per band) are treated as independent
