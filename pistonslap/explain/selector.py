@@ -224,8 +224,6 @@ class Selector(ScreenSteps, FitSteps):
         self.cell_phi = 1.0
         #: what every chi2 is divided by: ``cell_phi`` (``inflation="all"``) or 1 (``"cells"``)
         self.phi = 1.0
-        #: weight of the cells in the residual: 1 or ``1/sqrt(cell_phi)`` (``"cells"``)
-        self.cell_weight = 1.0
         #: ``residual_left(comparisons) -> bool``: is a significant mismatch left at the fit
         #: points? When given, no further forward step is screened once it says no
         self.residual_left: Callable | None = None
@@ -251,12 +249,15 @@ class Selector(ScreenSteps, FitSteps):
             den += float(np.sum(z * z))
         rho = min(max(num / den if den > 0 else 0.0, 0.0), 0.8)
         self.cell_phi = (1.0 + rho) / (1.0 - rho)
-        if self.st.inflation == "cells":
-            # the cells' own weight carries their inflation; every other feature counts 1
-            self.phi, self.cell_weight = 1.0, 1.0 / math.sqrt(self.cell_phi)
-        else:
-            self.phi, self.cell_weight = self.cell_phi, 1.0
+        # under "cells" the cells' own weight carries their inflation (:attr:`cell_weight`)
+        self.phi = 1.0 if self.st.inflation == "cells" else self.cell_phi
         return self.cell_phi
+
+    @property
+    def cell_weight(self) -> float:
+        """Weight of the cells in the residual: ``1/sqrt(cell_phi)`` under
+        ``inflation="cells"`` (every other feature counts 1), else 1."""
+        return 1.0 / math.sqrt(self.cell_phi) if self.st.inflation == "cells" else 1.0
 
     def lr_drop(self, without: FitResult, with_: FitResult, name: str) -> float:
         """Chi-square drop (effective units) that candidate ``name`` gives.
